@@ -1,0 +1,3 @@
+"""taskrl: multi-task and meta reinforcement learning."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Agents: one folder per algorithm (networks.py, losses.py, agent.py apart)."""

@@ -1,0 +1,5 @@
+"""Multi-task SAC (thesis 001 §3.3)."""
+
+from taskrl.agents.sac.agent import SACAgent, SACHyperparams
+
+__all__ = ["SACAgent", "SACHyperparams"]

@@ -1,0 +1,171 @@
+"""``taskrl`` command line: list, train, resume, eval, sweep, report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from taskrl.errors import TaskRLError
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from taskrl.presets import PRESETS
+
+    width = max(map(len, PRESETS))
+    for name, (_, desc) in PRESETS.items():
+        print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def _announce(result) -> None:
+    print(f"run dir:      {result.run_dir}")
+    print(f"tensorboard:  tensorboard --logdir {result.run_dir / 'tb'}")
+    if result.curve_png is not None:
+        print(f"curve:        {result.curve_png}")
+    if result.final_eval_return is not None:
+        print(f"final eval return: {result.final_eval_return:.3f} at {result.env_steps} env steps")
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+    from taskrl.run import Run
+
+    config = apply_overrides(get_preset(args.preset), args.overrides)
+    run = Run.create(config, Path(args.run_dir) if args.run_dir else None)
+    print(f"training {config.preset} in {run.run_dir}", file=sys.stderr)
+    _announce(run.train(progress=not args.no_progress))
+    return 0
+
+
+def _cmd_resume(args: argparse.Namespace) -> int:
+    from taskrl.run import Run
+
+    run = Run.resume(Path(args.run_dir))
+    print(f"resuming {run.run_dir} at env step {run.trainer.env_steps}", file=sys.stderr)
+    _announce(run.train(progress=not args.no_progress))
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from taskrl.checkpoint import list_checkpoints
+    from taskrl.run import Run
+
+    run = Run.resume(Path(args.run_dir))
+    if not list_checkpoints(run.ckpt_dir):
+        raise TaskRLError(f"{args.run_dir} has no checkpoint to evaluate; train it first")
+    result = run.trainer.evaluate()
+    returns = np.asarray(result["eval_returns"])
+    out = {"env_steps": run.trainer.env_steps, "eval_return": float(returns.mean()),
+           "eval_return_std": float(returns.std()), "eval_returns": returns.tolist()}
+    path = run.run_dir / "eval" / "final.json"
+    path.write_text(json.dumps(out, indent=2))
+    print(f"eval return {out['eval_return']:.3f} ± {out['eval_return_std']:.3f} over "
+          f"{len(returns)} fixed eval tasks at {out['env_steps']} env steps -> {path}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+
+    apply_overrides(get_preset(args.preset), args.overrides)  # fail fast on bad input
+    base = Path(args.out or f"runs/{args.preset}-sweep-{time.strftime('%Y%m%d-%H%M%S')}")
+    if base.exists() and any(base.iterdir()):
+        raise TaskRLError(f"sweep dir {base} already exists; pick another --out")
+    base.mkdir(parents=True, exist_ok=True)
+    pending = list(range(args.first_seed, args.first_seed + args.seeds))
+    running: list[tuple[int, subprocess.Popen]] = []
+    failed: list[int] = []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            seed = pending.pop(0)
+            cmd = [sys.executable, "-m", "taskrl.cli", "train", args.preset, f"seed={seed}",
+                   *args.overrides, "--run-dir", str(base / f"seed{seed}"), "--no-progress"]
+            log = open(base / f"seed{seed}.log", "w")
+            running.append((seed, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+            print(f"started seed {seed}: {' '.join(cmd[2:])}")
+        time.sleep(0.5)
+        for seed, proc in list(running):
+            if proc.poll() is not None:
+                running.remove((seed, proc))
+                status = "done" if proc.returncode == 0 else f"FAILED (see {base}/seed{seed}.log)"
+                if proc.returncode != 0:
+                    failed.append(seed)
+                print(f"seed {seed}: {status}")
+    print(f"sweep dir: {base}\nreport:    taskrl report {base}")
+    if failed:
+        raise TaskRLError(f"seeds {failed} failed; their logs are in {base}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from taskrl.report import write_report
+
+    out = Path(args.out) if args.out else Path(args.run_dirs[0]) / "report"
+    pngs, md = write_report([Path(p) for p in args.run_dirs], out)
+    print(md.read_text(), end="")
+    for p in pngs:
+        print(f"figure: {p}")
+    print(f"table:  {md}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="taskrl", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list presets").set_defaults(fn=_cmd_list)
+
+    t = sub.add_parser("train", help="train a preset with key=value overrides")
+    t.add_argument("preset")
+    t.add_argument("overrides", nargs="*", metavar="key=value")
+    t.add_argument("--run-dir", default=None)
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(fn=_cmd_train)
+
+    r = sub.add_parser("resume", help="resume a run from its latest checkpoint")
+    r.add_argument("run_dir")
+    r.add_argument("--no-progress", action="store_true")
+    r.set_defaults(fn=_cmd_resume)
+
+    e = sub.add_parser("eval", help="evaluate a run's latest checkpoint on the fixed eval tasks")
+    e.add_argument("run_dir")
+    e.set_defaults(fn=_cmd_eval)
+
+    s = sub.add_parser("sweep", help="one run per seed, as local processes")
+    s.add_argument("preset")
+    s.add_argument("overrides", nargs="*", metavar="key=value")
+    s.add_argument("--seeds", type=int, default=3)
+    s.add_argument("--first-seed", type=int, default=0)
+    s.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2))
+    s.add_argument("--out", default=None)
+    s.set_defaults(fn=_cmd_sweep)
+
+    rp = sub.add_parser("report", help="learning curves (mean ± std over seeds) and a table")
+    rp.add_argument("run_dirs", nargs="+")
+    rp.add_argument("--out", default=None)
+    rp.set_defaults(fn=_cmd_report)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except TaskRLError as exc:
+        print(f"taskrl: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("taskrl: interrupted; resume with `taskrl resume RUN_DIR`", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

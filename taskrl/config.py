@@ -1,0 +1,152 @@
+"""Frozen, typed run configuration; ``key=value`` overrides with validation.
+
+A preset is a :class:`GHConfig` instance registered in :mod:`taskrl.presets`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, fields
+from typing import Any
+
+from taskrl.errors import TaskRLError
+
+
+@dataclass(frozen=True)
+class GHConfig:
+    """Generalized Hindsight with multi-task SAC (thesis 001, Algorithm 3)."""
+
+    preset: str = "custom"
+    """Name of the preset this config came from (informational)."""
+    algo: str = "gh_sac"
+    """Algorithm; ``gh_sac`` is multi-task SAC with a relabeler."""
+    env: str = "PointReacher"
+    """Task family name (see ``taskrl.tasks.TASK_FAMILIES``)."""
+    relabeler: str = "air"
+    """none | random | her | max_reward | advantage | air."""
+    n_candidates: int = 100
+    """K: candidate tasks per trajectory (including its own z) for air/advantage/max_reward."""
+    cache_size: int = 500
+    """N: number of most recent trajectories AIR compares against."""
+    n_relabels: int = 1
+    """m: relabeled copies stored per trajectory (besides the original)."""
+    total_steps: int = 20_000
+    """Environment steps to train for."""
+    steps_per_loop: int = 20
+    """Env steps collected per train loop (rounded up to whole episodes)."""
+    updates_per_loop: int = 100
+    """SAC gradient steps per train loop."""
+    batch_size: int = 256
+    """Minibatch size of each SAC update."""
+    hidden: tuple[int, ...] = (300, 300, 300)
+    """Hidden layer widths of the policy and of each Q network."""
+    gamma: float = 0.97
+    """Discount factor."""
+    tau: float = 5e-3
+    """Polyak coefficient of the target Q networks (updated every step)."""
+    lr: float = 3e-3
+    """Adam learning rate for policy, Q and temperature."""
+    replay_size: int = 2000
+    """Replay capacity in transitions (original and relabeled copies together)."""
+    warmup_steps: int = 1000
+    """Env steps collected before the first update."""
+    eval_every: int = 1000
+    """Evaluate the deterministic policy on the fixed eval tasks every this many env steps."""
+    checkpoint_every: int = 2000
+    """Write a checkpoint every this many env steps (and at the end)."""
+    keep_checkpoints: int = 2
+    """How many most recent checkpoints to keep."""
+    seed: int = 0
+    """Seed of every random number generator of the run."""
+
+    def validate(self) -> GHConfig:
+        """Check value ranges; raises :class:`TaskRLError` with what to change."""
+        from taskrl.relabel import RELABELERS
+        from taskrl.tasks import TASK_FAMILIES
+
+        if self.env not in TASK_FAMILIES:
+            raise TaskRLError(f"env={self.env!r} is unknown; valid: {', '.join(TASK_FAMILIES)}")
+        if self.relabeler not in RELABELERS:
+            raise TaskRLError(
+                f"relabeler={self.relabeler!r} is unknown; valid: {', '.join(RELABELERS)}"
+            )
+        positive = ("n_candidates", "cache_size", "total_steps", "steps_per_loop", "batch_size",
+                    "replay_size", "eval_every", "checkpoint_every", "keep_checkpoints")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise TaskRLError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("n_relabels", "updates_per_loop", "warmup_steps"):
+            if getattr(self, name) < 0:
+                raise TaskRLError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise TaskRLError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0.0 < self.tau <= 1.0:
+            raise TaskRLError(f"tau must be in (0, 1], got {self.tau}")
+        if self.lr <= 0 or not self.hidden:
+            raise TaskRLError("lr must be > 0 and hidden must list at least one layer width")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> GHConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise TaskRLError(
+                f"unknown config key(s) {sorted(unknown)}; valid: {', '.join(sorted(known))}"
+            )
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(int(x) for x in d["hidden"])
+        return cls(**d)
+
+
+def _parse_value(name: str, raw: str, annotation: Any) -> Any:
+    """Parse a CLI string into the field's declared type, or raise a one-line error."""
+    hint = {"int": int, "float": float, "str": str, "bool": bool}.get(annotation, annotation)
+    try:
+        if hint is int:
+            value = float(raw)  # accepts 1e5
+            if not value.is_integer():
+                raise ValueError
+            return int(value)
+        if hint is float:
+            return float(raw)
+        if hint is bool:
+            if raw.lower() in ("1", "true", "yes"):
+                return True
+            if raw.lower() in ("0", "false", "no"):
+                return False
+            raise ValueError
+        if hint is str:
+            return raw
+        if "tuple" in str(hint):
+            return tuple(int(x) for x in raw.replace("(", "").replace(")", "").split(",") if x)
+    except ValueError:
+        pass
+    type_name = getattr(hint, "__name__", str(hint))
+    raise TaskRLError(f"{name}={raw!r} is not a valid {type_name}; e.g. {name}=<{type_name}>")
+
+
+def apply_overrides(config: GHConfig, overrides: list[str]) -> GHConfig:
+    """Apply ``key=value`` strings to a config; unknown keys list the valid ones."""
+    hints = typing.get_type_hints(type(config))
+    changes: dict[str, Any] = {}
+    valid = ", ".join(f.name for f in fields(config))
+    for item in overrides:
+        if "=" not in item:
+            raise TaskRLError(f"override {item!r} is not key=value; valid keys: {valid}")
+        key, raw = item.split("=", 1)
+        if key not in hints:
+            raise TaskRLError(f"unknown config key {key!r}; valid keys: {valid}")
+        annotation = hints[key]
+        if isinstance(annotation, types.GenericAlias):
+            annotation = "tuple"
+        changes[key] = _parse_value(key, raw, getattr(annotation, "__name__", annotation))
+    return dataclasses.replace(config, **changes).validate()

@@ -1,0 +1,20 @@
+"""Preset registry: name → (config, one-line description). One module per thesis figure."""
+
+from __future__ import annotations
+
+from taskrl.config import GHConfig
+from taskrl.errors import TaskRLError
+from taskrl.presets import gh_fig3_4
+
+PRESETS: dict[str, tuple[GHConfig, str]] = {**gh_fig3_4.presets()}
+
+
+def get_preset(name: str) -> GHConfig:
+    if name not in PRESETS:
+        raise TaskRLError(
+            f"unknown preset {name!r}; valid: {', '.join(PRESETS)} (see `taskrl list`)"
+        )
+    return PRESETS[name][0]
+
+
+__all__ = ["PRESETS", "get_preset"]

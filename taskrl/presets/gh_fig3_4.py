@@ -1,0 +1,51 @@
+"""Presets for thesis 001, Figure 3.4 (a) PointTrajectory and (b) PointReacher.
+
+Hyperparameters follow the Generalized Hindsight code (ORIGINALS.md, "SAC settings used").
+The thesis does not give the x-axis budget of Fig 3.4 in text; ``total_steps`` here is ours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from taskrl.config import GHConfig
+
+POINT_TRAJECTORY = GHConfig(
+    env="PointTrajectory", hidden=(400, 300), batch_size=128, gamma=0.90, steps_per_loop=75,
+    updates_per_loop=100, replay_size=100_000, total_steps=30_000, eval_every=1500,
+    checkpoint_every=3000,
+)
+POINT_REACHER = GHConfig(
+    env="PointReacher", hidden=(300, 300, 300), batch_size=256, gamma=0.97, steps_per_loop=20,
+    updates_per_loop=100, replay_size=2000, total_steps=20_000, eval_every=1000,
+    checkpoint_every=2000,
+)
+
+DESCRIPTIONS = {
+    "none": "no relabeling (plain multi-task SAC)",
+    "random": "IU: one random task z' ~ T per trajectory",
+    "her": "HER future strategy on the goal part of z",
+    "max_reward": "maximum-reward relabeling (Eq. 3.6)",
+    "advantage": "advantage relabeling (Algorithm 5)",
+    "air": "approximate-IRL relabeling, K=100, N=500 (Algorithm 4)",
+}
+
+
+def presets() -> dict[str, tuple[GHConfig, str]]:
+    out: dict[str, tuple[GHConfig, str]] = {}
+    for base, env_key, labels in (
+        (POINT_TRAJECTORY, "pointtrajectory", ("none", "random", "advantage", "air")),
+        (POINT_REACHER, "pointreacher", ("none", "random", "her", "advantage", "air")),
+    ):
+        for label in labels:
+            name = f"gh-{env_key}-{label}"
+            desc = f"Fig 3.4{'a' if env_key == 'pointtrajectory' else 'b'} {base.env}: "
+            out[name] = (replace(base, preset=name, relabeler=label), desc + DESCRIPTIONS[label])
+    quick = replace(
+        POINT_REACHER, preset="quickstart", relabeler="air", hidden=(128, 128),
+        updates_per_loop=40, total_steps=8000, eval_every=500, checkpoint_every=2000,
+    )
+    out["quickstart"] = (
+        quick, "AIR on PointReacher, small nets and budget: a few minutes on 2 CPU cores"
+    )
+    return out

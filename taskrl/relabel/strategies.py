@@ -1,0 +1,156 @@
+"""Relabeling strategies for Generalized Hindsight (thesis 001, §3.4-3.5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from taskrl.data.trajectory import Trajectory, discounted_returns
+from taskrl.relabel.base import (
+    RelabelContext,
+    advantages,
+    candidate_tasks,
+    top_m,
+    trajectory_returns,
+)
+
+
+@dataclass
+class NoRelabel:
+    """Baseline "None": store only the original transitions."""
+
+    name: str = "none"
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        return [[] for _ in trajectories]
+
+
+@dataclass
+class RandomRelabel:
+    """Baseline "IU" (intentional-unintentional): m random z' ~ T per trajectory."""
+
+    m: int = 1
+    name: str = "random"
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        return [list(ctx.family.sample_tasks(ctx.rng, self.m)) for _ in trajectories]
+
+
+@dataclass
+class HERRelabel:
+    """HER "future" strategy on the goal part of z (thesis 001 §3.5, Andrychowicz et al.).
+
+    For each step t a goal achieved at a uniformly drawn step k ≥ t replaces the goal part of
+    the original z; the other parts (weights, obstacle) stay. Returns ``m`` per-step task sets.
+    """
+
+    m: int = 1
+    name: str = "her"
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        fam = ctx.family
+        if fam.goal_slice is None:
+            fam.achieved_goal(trajectories[0].obs[:1])  # raises the family's clear error
+        out = []
+        for traj in trajectories:
+            T = len(traj)
+            achieved = np.asarray(fam.achieved_goal(traj.next_obs), np.float32)  # (T, g)
+            sets = []
+            for _ in range(self.m):
+                future = ctx.rng.integers(np.arange(T), T)  # k ~ U{t..T-1}
+                z = np.repeat(traj.z[None].astype(np.float32), T, axis=0)
+                z[:, fam.goal_slice] = achieved[future]
+                sets.append(z)
+            out.append(sets)
+        return out
+
+
+@dataclass
+class MaxRewardRelabel:
+    """Maximum-reward relabeling: z' = argmax_k R(τ|v_k) (thesis 001, Eq. 3.6)."""
+
+    k: int = 100
+    m: int = 1
+    name: str = "max_reward"
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        out = []
+        for traj in trajectories:
+            tasks = candidate_tasks(traj, ctx, self.k)
+            returns = trajectory_returns(traj, tasks, ctx)
+            out.append(list(tasks[top_m((returns,), self.m)]))
+        return out
+
+
+@dataclass
+class AdvantageRelabel:
+    """Advantage relabeling (thesis 001, Algorithm 5; Eq. 3.7-3.8).
+
+    z' = argmax_k R(τ|v_k) − V(s_0, v_k), V = min(Q1, Q2)(s_0, π(s_0, v), v).
+    """
+
+    k: int = 100
+    m: int = 1
+    name: str = "advantage"
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        out = []
+        for traj in trajectories:
+            tasks = candidate_tasks(traj, ctx, self.k)
+            returns = trajectory_returns(traj, tasks, ctx)
+            adv = advantages(traj, tasks, returns, ctx)
+            out.append(list(tasks[top_m((adv,), self.m)]))
+        return out
+
+
+@dataclass
+class AIRRelabel:
+    """Approximate IRL relabeling (thesis 001, Algorithm 4; Eq. 3.4-3.5).
+
+    For each candidate v_k: the percentile P̂(τ, v_k) = (1/N) Σ_i 1{R(τ|v_k) ≥ R(τ_i|v_k)} of
+    the new trajectory among the N cached ones; return the m candidates with the highest
+    percentile, ties broken by the advantage estimate Â(τ, v_k) (by the raw return when no
+    value function is given). With an empty cache every percentile is 1, so the tie-break decides.
+    The returns over the whole cache are one jitted XLA call of fixed shape (K, N).
+    """
+
+    k: int = 100
+    m: int = 1
+    name: str = "air"
+    _cache_returns: dict = field(default_factory=dict, repr=False)
+
+    def percentiles(self, traj: Trajectory, tasks: np.ndarray, ctx: RelabelContext) -> np.ndarray:
+        """P̂(τ, v) for each candidate (Algorithm 4, line 5). ``(K,)``."""
+        returns = trajectory_returns(traj, tasks, ctx)
+        cache = ctx.cache
+        if cache is None or cache.size == 0:
+            return np.ones(len(tasks), np.float32)
+        fn = self._compiled(ctx)
+        cached = np.asarray(fn(cache.obs, cache.actions, cache.next_obs, cache.mask, tasks))
+        valid = np.arange(cache.capacity) < cache.size
+        beats = (returns[:, None] >= cached) & valid[None]
+        return beats.sum(axis=1).astype(np.float32) / cache.size
+
+    def _compiled(self, ctx: RelabelContext):
+        key = (type(ctx.family), ctx.gamma)
+        if key not in self._cache_returns:
+            family, gamma = ctx.family, ctx.gamma
+
+            def fn(obs, act, nxt, mask, tasks):
+                return discounted_returns(family, obs, act, nxt, mask, tasks, gamma, xp=jnp)
+
+            self._cache_returns[key] = jax.jit(fn)
+        return self._cache_returns[key]
+
+    def select(self, trajectories: list[Trajectory], ctx: RelabelContext) -> list[list[np.ndarray]]:
+        out = []
+        for traj in trajectories:
+            tasks = candidate_tasks(traj, ctx, self.k)
+            pct = self.percentiles(traj, tasks, ctx)
+            returns = trajectory_returns(traj, tasks, ctx)
+            tie = advantages(traj, tasks, returns, ctx) if ctx.value_fn is not None else returns
+            out.append(list(tasks[top_m((pct, tie), self.m)]))
+        return out

@@ -1,0 +1,132 @@
+"""Learning curves: mean ± std over seeds, one line per relabeler (thesis 001, Fig 3.4)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from taskrl.errors import TaskRLError
+
+
+@dataclass(frozen=True)
+class RunCurve:
+    run_dir: Path
+    env: str
+    label: str
+    seed: int
+    steps: np.ndarray
+    returns: np.ndarray
+
+
+def find_run_dirs(paths: list[Path]) -> list[Path]:
+    """Every run directory (holding ``config.yaml`` and ``metrics.jsonl``) under ``paths``."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise TaskRLError(f"{p} does not exist; pass run directories or folders holding them")
+        if (p / "config.yaml").exists():
+            found.append(p)
+        else:
+            found.extend(sorted(c.parent for c in p.rglob("config.yaml")))
+    runs = [d for d in dict.fromkeys(found) if (d / "metrics.jsonl").exists()]
+    if not runs:
+        raise TaskRLError(f"no run directories with metrics.jsonl under {', '.join(map(str, paths))}")
+    return runs
+
+
+def load_curves(run_dirs: list[Path]) -> list[RunCurve]:
+    curves = []
+    for d in run_dirs:
+        cfg = yaml.safe_load((d / "config.yaml").read_text())
+        rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        rows = [r for r in rows if "eval_return" in r]
+        if not rows:
+            continue
+        curves.append(RunCurve(
+            run_dir=d, env=cfg.get("env", "?"), label=cfg.get("relabeler", cfg.get("algo", "?")),
+            seed=int(cfg.get("seed", 0)),
+            steps=np.array([r["env_steps"] for r in rows], float),
+            returns=np.array([r["eval_return"] for r in rows], float),
+        ))
+    return curves
+
+
+def aggregate(curves: list[RunCurve]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and std over runs on the union of their eval steps (linear interpolation, no
+    extrapolation past the shortest run). Returns ``(steps, mean, std)``."""
+    end = min(c.steps[-1] for c in curves)
+    grid = np.unique(np.concatenate([c.steps for c in curves]))
+    grid = grid[grid <= end]
+    ys = np.stack([np.interp(grid, c.steps, c.returns) for c in curves])
+    return grid, ys.mean(axis=0), ys.std(axis=0)
+
+
+def _group(curves: list[RunCurve]) -> dict[str, dict[str, list[RunCurve]]]:
+    groups: dict[str, dict[str, list[RunCurve]]] = {}
+    for c in curves:
+        groups.setdefault(c.env, {}).setdefault(c.label, []).append(c)
+    return groups
+
+
+def write_report(paths: list[Path], out_dir: Path) -> tuple[list[Path], Path]:
+    """One PNG per env (a line per relabeler, mean ± std band) and ``report.md``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = load_curves(find_run_dirs(paths))
+    if not curves:
+        raise TaskRLError("the runs hold no evaluations yet; train longer than eval_every")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pngs: list[Path] = []
+    lines = ["| env | relabeler | seeds | env steps | final eval return (mean ± std) |",
+             "|---|---|---|---|---|"]
+    for env, by_label in sorted(_group(curves).items()):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for label, group in sorted(by_label.items()):
+            steps, mean, std = aggregate(group)
+            ax.plot(steps, mean, label=f"{label} (n={len(group)})")
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            finals = np.array([c.returns[-1] for c in group])
+            lines.append(f"| {env} | {label} | {len(group)} | {int(min(c.steps[-1] for c in group))}"
+                         f" | {finals.mean():.3f} ± {finals.std():.3f} |")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("eval return (deterministic policy)")
+        ax.set_title(env)
+        ax.legend()
+        fig.tight_layout()
+        png = out_dir / f"{env}.png"
+        fig.savefig(png, dpi=110)
+        plt.close(fig)
+        pngs.append(png)
+    md = out_dir / "report.md"
+    md.write_text("\n".join(lines) + "\n")
+    return pngs, md
+
+
+def plot_single_run(run_dir: Path) -> Path | None:
+    """``curve.png`` of one run's eval return; ``None`` when it has no evaluation yet."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = load_curves([Path(run_dir)])
+    if not curves:
+        return None
+    c = curves[0]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(c.steps, c.returns, marker="o", ms=3)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("eval return")
+    ax.set_title(f"{c.env} / {c.label} / seed {c.seed}")
+    fig.tight_layout()
+    path = Path(run_dir) / "curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

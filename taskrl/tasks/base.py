@@ -1,0 +1,120 @@
+"""The task-family protocol (DESIGN.md, "Task family").
+
+A task family is a gymnasium env whose reward is parameterised by a task vector ``z``.
+The env's own ``step`` reward is computed by :meth:`TaskFamily.reward`, the same pure,
+batched function that relabelers use to recompute rewards under other tasks (thesis 001,
+Algorithm 3, lines 6-8): one source of truth.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from types import ModuleType
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from taskrl.errors import TaskRLError
+
+Array = Any  # numpy or jax.numpy array
+
+
+class TaskFamily(gym.Env):
+    """A gymnasium env plus a distribution of reward functions ``r(s, a, s' | z)``.
+
+    Subclasses set ``task_dim``, ``horizon``, ``observation_space`` and ``action_space`` and
+    implement :meth:`sample_tasks`, :meth:`reward`, :meth:`_reset_state`, :meth:`_step_state`.
+    Families with a goal part (for HER) set ``goal_slice`` and implement :meth:`achieved_goal`.
+    """
+
+    metadata = {"render_modes": []}
+    task_dim: int
+    horizon: int
+    goal_slice: slice | None = None
+    n_eval_tasks: int = 25
+    eval_task_seed: int = 20_190_905
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._task: np.ndarray = self.sample_tasks(np.random.default_rng(0), 1)[0]
+        self._obs: np.ndarray | None = None
+        self._t = 0
+
+    # ---- task distribution -------------------------------------------------------------
+    @abstractmethod
+    def sample_tasks(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw ``n`` tasks z ~ T. Returns ``(n, task_dim)`` float32."""
+
+    def eval_tasks(self) -> np.ndarray:
+        """A fixed set of evaluation tasks ``(n_eval_tasks, task_dim)`` (same on every call)."""
+        return self.sample_tasks(np.random.default_rng(self.eval_task_seed), self.n_eval_tasks)
+
+    def check_task(self, z: Array) -> np.ndarray:
+        """Validate a task vector; raises :class:`TaskRLError` on a wrong size or NaN."""
+        z = np.asarray(z, dtype=np.float32)
+        if z.shape != (self.task_dim,):
+            raise TaskRLError(
+                f"{type(self).__name__} expects a task vector of shape ({self.task_dim},), "
+                f"got shape {z.shape}; sample one with sample_tasks(rng, 1)[0]"
+            )
+        if not np.all(np.isfinite(z)):
+            raise TaskRLError(f"task vector {z} has non-finite entries")
+        return z
+
+    def set_task(self, z: Array) -> None:
+        """Set the task used by the following steps (takes effect immediately)."""
+        self._task = self.check_task(z)
+
+    @property
+    def task(self) -> np.ndarray:
+        return self._task.copy()
+
+    # ---- reward: pure and batched ------------------------------------------------------
+    @staticmethod
+    @abstractmethod
+    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
+        """r(s, a, s' | z) over any broadcastable leading batch shape.
+
+        ``obs, next_obs: (..., obs_dim)``, ``action: (..., act_dim)``, ``z: (..., task_dim)``;
+        returns ``(...)``. ``xp`` is ``numpy`` or ``jax.numpy``.
+        """
+
+    def achieved_goal(self, obs: Array, xp: ModuleType = np) -> Array:
+        """Map observations ``(..., obs_dim)`` to the goal part of z they achieve (for HER)."""
+        raise TaskRLError(
+            f"{type(self).__name__} has no goal part; the 'her' relabeler needs a goal-based family"
+        )
+
+    # ---- gymnasium API -----------------------------------------------------------------
+    @abstractmethod
+    def _reset_state(self) -> np.ndarray:
+        """Reset internal dynamics state; return the first observation."""
+
+    @abstractmethod
+    def _step_state(self, action: np.ndarray) -> np.ndarray:
+        """Advance dynamics one step (``self._t`` already incremented); return next obs."""
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and "task" in options:
+            self.set_task(options["task"])
+        self._t = 0
+        self._obs = self._reset_state()
+        return self._obs.copy(), {"task": self.task}
+
+    def step(self, action: Array) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise TaskRLError("call reset() before step()")
+        action = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        obs = self._obs
+        self._t += 1
+        next_obs = self._step_state(action)
+        r = float(self.reward(obs, action, next_obs, self._task))
+        self._obs = next_obs
+        # Time t/H is part of the observation, so the horizon is a true terminal state of the
+        # finite-horizon MDP (no bootstrapping past it).
+        terminated = self._t >= self.horizon
+        return next_obs.copy(), r, terminated, False, {"task": self.task}

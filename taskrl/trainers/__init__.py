@@ -1,0 +1,20 @@
+"""Training loops, one per algorithm, behind the :class:`~taskrl.trainers.base.Trainer` protocol."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from taskrl.errors import TaskRLError
+from taskrl.trainers.base import Trainer
+
+
+def make_trainer(config: Any) -> Trainer:
+    """Build the trainer for ``config.algo``."""
+    if config.algo == "gh_sac":
+        from taskrl.trainers.gh_sac import GHSACTrainer
+
+        return GHSACTrainer(config)
+    raise TaskRLError(f"unknown algo {config.algo!r}; valid: gh_sac")
+
+
+__all__ = ["Trainer", "make_trainer"]
