@@ -6,7 +6,6 @@ A preset is a :class:`GHConfig` instance registered in :mod:`taskrl.presets`.
 from __future__ import annotations
 
 import dataclasses
-import types
 import typing
 from dataclasses import dataclass, fields
 from typing import Any
@@ -107,31 +106,26 @@ class GHConfig:
         return cls(**d)
 
 
-def _parse_value(name: str, raw: str, annotation: Any) -> Any:
+def _parse_value(name: str, raw: str, hint: Any) -> Any:
     """Parse a CLI string into the field's declared type, or raise a one-line error."""
-    hint = {"int": int, "float": float, "str": str, "bool": bool}.get(annotation, annotation)
     try:
         if hint is int:
             value = float(raw)  # accepts 1e5
-            if not value.is_integer():
-                raise ValueError
-            return int(value)
-        if hint is float:
+            if value.is_integer():
+                return int(value)
+        elif hint is float:
             return float(raw)
-        if hint is bool:
-            if raw.lower() in ("1", "true", "yes"):
-                return True
-            if raw.lower() in ("0", "false", "no"):
-                return False
-            raise ValueError
-        if hint is str:
+        elif hint is bool:
+            if raw.lower() in ("1", "true", "yes", "0", "false", "no"):
+                return raw.lower() in ("1", "true", "yes")
+        elif hint is str:
             return raw
-        if "tuple" in str(hint):
-            return tuple(int(x) for x in raw.replace("(", "").replace(")", "").split(",") if x)
+        elif typing.get_origin(hint) is tuple:
+            return tuple(int(x) for x in raw.strip("()").split(",") if x.strip())
     except ValueError:
         pass
-    type_name = getattr(hint, "__name__", str(hint))
-    raise TaskRLError(f"{name}={raw!r} is not a valid {type_name}; e.g. {name}=<{type_name}>")
+    type_name = "comma-separated ints" if typing.get_origin(hint) is tuple else hint.__name__
+    raise TaskRLError(f"{name}={raw!r} is not a valid {type_name}")
 
 
 def apply_overrides(config: GHConfig, overrides: list[str]) -> GHConfig:
@@ -145,8 +139,5 @@ def apply_overrides(config: GHConfig, overrides: list[str]) -> GHConfig:
         key, raw = item.split("=", 1)
         if key not in hints:
             raise TaskRLError(f"unknown config key {key!r}; valid keys: {valid}")
-        annotation = hints[key]
-        if isinstance(annotation, types.GenericAlias):
-            annotation = "tuple"
-        changes[key] = _parse_value(key, raw, getattr(annotation, "__name__", annotation))
+        changes[key] = _parse_value(key, raw, hints[key])
     return dataclasses.replace(config, **changes).validate()

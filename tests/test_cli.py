@@ -1,0 +1,68 @@
+"""CLI: listing presets and one-line errors with a non-zero exit code."""
+
+from __future__ import annotations
+
+import pytest
+
+from taskrl.cli import main
+from taskrl.presets import PRESETS
+
+REQUIRED_PRESETS = [
+    *(f"gh-pointtrajectory-{s}" for s in ("none", "random", "advantage", "air")),
+    *(f"gh-pointreacher-{s}" for s in ("none", "random", "her", "advantage", "air")),
+    "quickstart",
+]
+
+
+def _error(capsys, argv: list[str]) -> str:
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code != 0
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_list_shows_every_preset_with_a_description(capsys) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in out]
+    assert names == list(PRESETS)
+    assert set(REQUIRED_PRESETS) <= set(names)
+    assert all(len(line.split()) > 2 for line in out)
+
+
+def test_unknown_preset_lists_valid_ones(capsys) -> None:
+    err = _error(capsys, ["train", "no-such-preset"])
+    assert "unknown preset 'no-such-preset'" in err and "gh-pointreacher-air" in err
+
+
+def test_unknown_key_lists_valid_keys(capsys) -> None:
+    err = _error(capsys, ["train", "quickstart", "learning_rate=1"])
+    assert "unknown config key 'learning_rate'" in err and "lr" in err and "batch_size" in err
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [("batch_size=abc", "not a valid int"), ("lr=fast", "not a valid float"),
+     ("batch_size=1.5", "not a valid int"), ("gamma=2", "gamma must be in (0, 1]"),
+     ("relabeler=best", "relabeler='best' is unknown"), ("nokeyvalue", "not key=value"),
+     ("env=Nope", "env='Nope' is unknown")],
+)
+def test_bad_values_give_one_line_errors(capsys, override: str, expected: str) -> None:
+    assert expected in _error(capsys, ["train", "quickstart", override])
+
+
+def test_resume_of_a_non_run_dir(capsys, tmp_path) -> None:
+    assert "not a run directory" in _error(capsys, ["resume", str(tmp_path)])
+
+
+def test_report_of_empty_dir(capsys, tmp_path) -> None:
+    assert "no run directories" in _error(capsys, ["report", str(tmp_path)])
+
+
+def test_overrides_are_typed() -> None:
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+
+    cfg = apply_overrides(get_preset("quickstart"), ["total_steps=1e4", "hidden=64,32", "lr=1e-3"])
+    assert cfg.total_steps == 10_000 and cfg.hidden == (64, 32) and cfg.lr == 1e-3
