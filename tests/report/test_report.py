@@ -1,0 +1,70 @@
+"""Report: mean ± std over seeds, one line per relabeler, markdown table; sweep end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+
+
+def _fake_run(d: Path, relabeler: str, seed: int, returns: list[float]) -> None:
+    d.mkdir(parents=True)
+    (d / "config.yaml").write_text(yaml.safe_dump(
+        {"env": "PointReacher", "relabeler": relabeler, "seed": seed}))
+    rows = [{"env_steps": 100 * i, "loop": i, "eval_return": r} for i, r in enumerate(returns)]
+    rows.insert(1, {"env_steps": 50, "loop": 1, "q_loss": 1.0})  # a row without evaluation
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def test_mean_and_std_over_seeds(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "air0", "air", 0, [0.0, 1.0, 2.0])
+    _fake_run(tmp_path / "air1", "air", 1, [0.0, 3.0, 4.0])
+    _fake_run(tmp_path / "none0", "none", 0, [0.0, 0.5, 1.0])
+    curves = load_curves(find_run_dirs([tmp_path]))
+    air = [c for c in curves if c.label == "air"]
+    steps, mean, std = aggregate(air)
+    np.testing.assert_allclose(steps, [0, 100, 200])
+    np.testing.assert_allclose(mean, [0.0, 2.0, 3.0])
+    np.testing.assert_allclose(std, [0.0, 1.0, 1.0])
+    pngs, md = write_report([tmp_path], tmp_path / "out")
+    assert [p.name for p in pngs] == ["PointReacher.png"] and pngs[0].stat().st_size > 1000
+    table = md.read_text()
+    assert "| PointReacher | air | 2 | 200 | 3.000 ± 1.000 |" in table
+    assert "| PointReacher | none | 1 | 200 | 1.000 ± 0.000 |" in table
+
+
+def test_aggregate_stops_at_the_shortest_run(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "a", "air", 0, [0.0, 1.0, 2.0, 3.0])
+    _fake_run(tmp_path / "b", "air", 1, [0.0, 1.0])
+    steps, mean, _ = aggregate(load_curves(find_run_dirs([tmp_path])))
+    np.testing.assert_allclose(steps, [0, 100])
+    np.testing.assert_allclose(mean, [0.0, 1.0])
+
+
+@pytest.mark.parametrize("n_seeds", [2])
+def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
+    out = tmp_path / "sweep"
+    tiny = ["total_steps=200", "warmup_steps=100", "hidden=16,16", "batch_size=32",
+            "updates_per_loop=2", "n_candidates=5", "cache_size=10", "eval_every=100"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "taskrl.cli", "sweep", "gh-pointreacher-air", *tiny,
+         "--seeds", str(n_seeds), "--jobs", "2", "--out", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    runs = find_run_dirs([out])
+    assert sorted(r.name for r in runs) == [f"seed{i}" for i in range(n_seeds)]
+    seeds = {yaml.safe_load((r / "config.yaml").read_text())["seed"] for r in runs}
+    assert seeds == set(range(n_seeds))
+    rep = subprocess.run([sys.executable, "-m", "taskrl.cli", "report", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr
+    assert f"| PointReacher | air | {n_seeds} | 200 |" in rep.stdout
+    assert (out / "report" / "PointReacher.png").exists()
