@@ -96,10 +96,11 @@ def summarise(root: Path, seeds: int, wall_s: float, quick: bool) -> dict:
 
 
 def markdown(res: dict) -> str:
-    lines = [f"Seeds: {res['seeds']}; wall-clock {res['wall_clock_s'] / 60:.1f} min; "
-             f"command `{res['command']}`.", "",
-             "| env | strategy | final eval return (mean ± std) | env steps to reach None's final "
-             "| fraction of None's steps |", "|---|---|---|---|---|"]
+    header = ("| env | strategy | final eval return (mean ± std) | env steps to reach None's final "
+              "| fraction of None's steps |")
+    intro = (f"Seeds: {res['seeds']}; wall-clock {res['wall_clock_s'] / 60:.1f} min; "
+             f"command `{res['command']}`.")
+    lines = [intro, "", header, "|---|---|---|---|---|"]
     for env, by in res["envs"].items():
         for s, r in by.items():
             frac = "never" if r["fraction_of_none_steps"] is None else f"{r['fraction_of_none_steps']:.2f}"

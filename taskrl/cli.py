@@ -89,8 +89,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             seed = pending.pop(0)
             cmd = [sys.executable, "-m", "taskrl.cli", "train", args.preset, f"seed={seed}",
                    *args.overrides, "--run-dir", str(base / f"seed{seed}"), "--no-progress"]
-            log = open(base / f"seed{seed}.log", "w")
-            running.append((seed, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+            with open(base / f"seed{seed}.log", "w") as log:  # the child keeps its own handle
+                proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+            running.append((seed, proc))
             print(f"started seed {seed}: {' '.join(cmd[2:])}")
         time.sleep(0.5)
         for seed, proc in list(running):

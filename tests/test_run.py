@@ -33,7 +33,7 @@ def _tiny_config(**kw):
 
 def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     proc = subprocess.run([sys.executable, "-m", "taskrl.cli", *args], capture_output=True,
-                          text=True, timeout=600)
+                          text=True, timeout=600, check=False)
     if check and proc.returncode != 0:
         raise AssertionError(proc.stderr)
     return proc

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from types import ModuleType
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +28,7 @@ class TaskFamily(gym.Env):
     Families with a goal part (for HER) set ``goal_slice`` and implement :meth:`achieved_goal`.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
     task_dim: int
     horizon: int
     goal_slice: slice | None = None

@@ -56,7 +56,7 @@ def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "taskrl.cli", "sweep", "gh-pointreacher-air", *tiny,
          "--seeds", str(n_seeds), "--jobs", "2", "--out", str(out)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True, text=True, timeout=600, check=False,
     )
     assert proc.returncode == 0, proc.stderr + proc.stdout
     runs = find_run_dirs([out])
@@ -64,7 +64,7 @@ def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     seeds = {yaml.safe_load((r / "config.yaml").read_text())["seed"] for r in runs}
     assert seeds == set(range(n_seeds))
     rep = subprocess.run([sys.executable, "-m", "taskrl.cli", "report", str(out)],
-                         capture_output=True, text=True, timeout=300)
+                         capture_output=True, text=True, timeout=300, check=False)
     assert rep.returncode == 0, rep.stderr
     assert f"| PointReacher | air | {n_seeds} | 200 |" in rep.stdout
     assert (out / "report" / "PointReacher.png").exists()
