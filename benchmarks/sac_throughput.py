@@ -33,7 +33,6 @@ import platform
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +114,7 @@ def _sb3_setup(n_updates: int, seed: int = 0):
     model = SAC(
         "MlpPolicy", TinyEnv(), learning_rate=3e-3, buffer_size=10_000, learning_starts=1_000,
         batch_size=BATCH, tau=5e-3, gamma=0.99, train_freq=1, gradient_steps=1,
-        ent_coef="auto_1.0", target_update_interval=1, policy_kwargs=dict(net_arch=list(HIDDEN)),
+        ent_coef="auto_1.0", target_update_interval=1, policy_kwargs={"net_arch": list(HIDDEN)},
         device="cpu", seed=seed, verbose=0,
     )
     model.learn(total_timesteps=50)  # sets up logger/progress; below learning_starts: no training
@@ -139,28 +138,37 @@ def _sb3_setup(n_updates: int, seed: int = 0):
 
 
 def bench_sac(n_updates: int, repeats: int) -> dict:
+    import torch
+
     tk_sample, tk_fixed = _taskrl_setup(n_updates)
     sb3_step, torch_threads = _sb3_setup(n_updates)
-    t_tk, t_tk_fixed, t_sb3 = [], [], []
+    t_tk, t_tk_fixed, t_sb3, t_sb3_1 = [], [], [], []
     for _ in range(repeats):  # interleave so both see the same background load
         t_tk += _timeit(tk_sample, 1)
         t_sb3 += _timeit(sb3_step, 1)
         t_tk_fixed += _timeit(tk_fixed, 1)
+        torch.set_num_threads(1)  # diagnostic: SB3 on one torch thread
+        t_sb3_1 += _timeit(sb3_step, 1)
+        torch.set_num_threads(torch_threads)
     tk = n_updates / _median(t_tk)
     sb3 = n_updates / _median(t_sb3)
+    sb3_1 = n_updates / _median(t_sb3_1)
     paired = [b / a for a, b in zip(t_tk, t_sb3, strict=True)]
     return {
         "taskrl_updates_per_s": tk,
         "taskrl_updates_per_s_no_sampling": n_updates / _median(t_tk_fixed),
         "sb3_updates_per_s": sb3,
+        "sb3_updates_per_s_1_thread": sb3_1,
         "ratio_vs_sb3": tk / sb3,
         "ratio_vs_sb3_paired_median": _median(paired),
         "ratio_vs_sb3_paired_min_max": [min(paired), max(paired)],
+        "ratio_vs_sb3_best_thread_setting": tk / max(sb3, sb3_1),
         "torch_threads": torch_threads,
         "sac_updates_per_call": n_updates,
         "sac_repeats": repeats,
         "taskrl_seconds_per_call": t_tk,
         "sb3_seconds_per_call": t_sb3,
+        "sb3_1_thread_seconds_per_call": t_sb3_1,
     }
 
 
@@ -305,67 +313,70 @@ def _versions() -> dict:
 
 def _markdown(res: dict) -> str:
     tq, tp = res["trainer_quickstart"], res["trainer_gh_pointreacher_air"]
-    b = res["air_breakdown_s"]
-    lines = [
-        f"# SAC throughput and AIR cost ({res['date']}{', --quick' if res['quick'] else ''})",
-        "",
-        f"`{res['command']}` on {res['cpu_count']} CPU cores; jax {res['versions']['jax']}, "
-        f"torch {res['versions']['torch']} ({res['torch_threads']} threads), "
-        f"stable-baselines3 {res['versions']['stable_baselines3']}. "
-        f"Load average at start / end: {res['loadavg_start']} / {res['loadavg_end']}.",
-        "",
+    v = res["versions"]
+    arch = "x".join
+    quick = ", --quick" if res["quick"] else ""
+    lines = [f"# SAC throughput and AIR cost ({res['date']}{quick})", ""]
+    lines.append(
+        f"`{res['command']}` on {res['cpu_count']} CPU cores; jax {v['jax']}, torch {v['torch']} "
+        f"({res['torch_threads']} threads, OMP_WAIT_POLICY={res['omp_wait_policy']}), "
+        f"stable-baselines3 {v['stable_baselines3']}. Load average at start / end: "
+        f"{res['loadavg_start']} / {res['loadavg_end']}."
+    )
+    lines.append("")
+    lines.append(
         "Both SAC implementations are measured in the same run, interleaved repeat by repeat, "
         "so they share the machine and any background load (other benchmarks may have been "
         "running on the same CPUs): **the ratio is what matters**, the absolute rates depend "
-        "on the load.",
-        "",
-        "| metric | value |",
-        "| --- | --- |",
-        f"| taskrl SAC updates/s (batch {BATCH}, {HIDDEN[0]}x{HIDDEN[1]}, "
-        f"{res['sac_updates_per_call']} per `update_many`, sampling incl.) "
-        f"| {res['taskrl_updates_per_s']:.0f} |",
-        f"| taskrl SAC updates/s, pre-gathered batch | "
-        f"{res['taskrl_updates_per_s_no_sampling']:.0f} |",
-        f"| SB3 SAC updates/s (`train(gradient_steps={res['sac_updates_per_call']})`) "
-        f"| {res['sb3_updates_per_s']:.0f} |",
-        f"| **taskrl / SB3** (goal >= 1.5) | **{res['ratio_vs_sb3']:.2f}x** "
-        f"(paired median {res['ratio_vs_sb3_paired_median']:.2f}x) |",
-        f"| AIR `select` per trajectory (K={res['air_k']}, N={res['air_n']}, PointReacher) "
-        f"| {res['air_seconds_per_trajectory'] * 1e3:.2f} ms |",
-        f"| **AIR share of train-loop wall-clock, gh-pointreacher-air** "
-        f"({'x'.join(map(str, tp['hidden']))}, {tp['updates_per_loop']} updates / "
-        f"{tp['steps_per_loop']} steps; goal <= 10%) "
-        f"| **{100 * tp['air_fraction_of_wallclock']:.1f}%** |",
-        f"| AIR share of train-loop wall-clock, quickstart "
-        f"({'x'.join(map(str, tq['hidden']))}, {tq['updates_per_loop']} updates / "
-        f"{tq['steps_per_loop']} steps) | {100 * tq['air_fraction_of_wallclock']:.1f}% |",
-        "",
-        "Train-loop split (seconds over the measured loops, cache full, past warm-up):",
-        "",
-        "| preset | loops | collect | relabel (AIR) | update | s/loop |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "on the load."
+    )
+    n = res["sac_updates_per_call"]
+    rows = [
+        ((f"taskrl SAC updates/s (batch {BATCH}, {HIDDEN[0]}x{HIDDEN[1]}, {n} per "
+         "`update_many`, sampling incl.)"), f"{res['taskrl_updates_per_s']:.0f}"),
+        ("taskrl SAC updates/s, pre-gathered batch",
+         f"{res['taskrl_updates_per_s_no_sampling']:.0f}"),
+        (f"SB3 SAC updates/s (`train(gradient_steps={n})`, {res['torch_threads']} torch threads)",
+         f"{res['sb3_updates_per_s']:.0f}"),
+        ("SB3 SAC updates/s, 1 torch thread (diagnostic)",
+         f"{res['sb3_updates_per_s_1_thread']:.0f}"),
+        ("**taskrl / SB3** (goal >= 1.5)",
+         (f"**{res['ratio_vs_sb3']:.2f}x** (paired median {res['ratio_vs_sb3_paired_median']:.2f}x;"
+         f" vs SB3's faster thread setting {res['ratio_vs_sb3_best_thread_setting']:.2f}x)")),
+        (f"AIR `select` per trajectory (K={res['air_k']}, N={res['air_n']}, PointReacher)",
+         f"{res['air_seconds_per_trajectory'] * 1e3:.2f} ms"),
+        ((f"**AIR share of train-loop wall-clock, gh-pointreacher-air** "
+         f"({arch(map(str, tp['hidden']))}, {tp['updates_per_loop']} updates / "
+         f"{tp['steps_per_loop']} steps; goal <= 10%)"),
+         f"**{100 * tp['air_fraction_of_wallclock']:.1f}%**"),
+        ((f"AIR share of train-loop wall-clock, quickstart ({arch(map(str, tq['hidden']))}, "
+         f"{tq['updates_per_loop']} updates / {tq['steps_per_loop']} steps)"),
+         f"{100 * tq['air_fraction_of_wallclock']:.1f}%"),
     ]
+    lines += ["", "| metric | value |", "| --- | --- |"]
+    lines += [f"| {name} | {val} |" for name, val in rows]
+    lines += ["", "Train-loop split (seconds over the measured loops, cache full, past warm-up):"]
+    lines += ["", "| preset | loops | collect | relabel (AIR) | update | s/loop |"]
+    lines.append("| --- | --- | --- | --- | --- | --- |")
     for t in (tp, tq):
         lines.append(
             f"| {t['preset']} | {t['loops']} | {t['collect_s']:.2f} | {t['relabel_s']:.2f} | "
             f"{t['update_s']:.2f} | {t['seconds_per_loop']:.3f} |"
         )
-    lines += [
-        "",
-        "AIR `select` breakdown (median ms per trajectory, each step timed alone):",
-        "",
-        "| step | ms |",
-        "| --- | --- |",
-    ]
-    lines += [f"| {name} | {v * 1e3:.3f} |" for name, v in b.items()]
-    lines += [
-        "",
+    lines += ["", "AIR `select` breakdown (median ms per trajectory, each step timed alone):"]
+    lines += ["", "| step | ms |", "| --- | --- |"]
+    lines += [f"| {name} | {sec * 1e3:.3f} |" for name, sec in res["air_breakdown_s"].items()]
+    lines.append("")
+    lines.append(
         "Notes: the AIR cache and replay buffer are pre-filled by collecting episodes with the "
         "untrained policy (no relabel/update during the fill), then a few warm-up loops pay "
         "the JIT compiles before timing. SB3 runs on a tiny gymnasium env with Box obs (11,) "
-        "(obs 5 + task 6) and Box actions (2,), its replay buffer filled by hand.",
-        "",
-    ]
+        "(obs 5 + task 6) and Box actions (2,), its replay buffer filled by hand. "
+        "With other processes on the cores, torch's OpenMP pool with the default (spinning) "
+        "wait policy ran 10x+ slower at 2 threads than at 1 on this machine; the script sets "
+        "OMP_WAIT_POLICY=PASSIVE (see --omp-wait-policy) and also reports SB3 on 1 thread."
+    )
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -376,13 +387,21 @@ def main(argv: list[str] | None = None) -> int:
                    help="stacked SAC updates per timed call (default 100; 20 with --quick)")
     p.add_argument("--repeats", type=int, default=None, help="SAC timing repeats")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument(
+        "--omp-wait-policy", default="PASSIVE", choices=("PASSIVE", "ACTIVE", "default"),
+        help="OMP_WAIT_POLICY for torch's OpenMP pool, set before torch is imported (unless "
+        "already in the environment). PASSIVE (default) avoids torch's spin-waiting threads "
+        "collapsing when other processes share the cores; 'default' leaves it unset",
+    )
     args = p.parse_args(argv)
+    if args.omp_wait_policy != "default":
+        os.environ.setdefault("OMP_WAIT_POLICY", args.omp_wait_policy)
 
     quick = args.quick
     n_updates = args.updates_per_call or (20 if quick else 100)
-    repeats = args.repeats or (3 if quick else 9)
+    repeats = args.repeats or (3 if quick else 7)
     air_calls = 10 if quick else 50
-    loops, warm = (3, 2) if quick else (30, 3)
+    loops, warm = (3, 2) if quick else (15, 3)
     loops_quickstart = 5 if quick else 60
 
     from taskrl.presets import get_preset
@@ -396,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
         "cpu_count": os.cpu_count(),
         "loadavg_start": [round(x, 2) for x in os.getloadavg()],
         "versions": _versions(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset"),
     }
     t_start = time.perf_counter()
     print("[1/4] SAC updates/s: taskrl vs SB3 ...", flush=True)

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from taskrl.data.trajectory import Trajectory, discounted_returns
+from taskrl.data.trajectory import Trajectory, TrajectoryCache, discounted_returns
 from taskrl.relabel.base import (
     RelabelContext,
     advantages,
@@ -124,15 +124,38 @@ class AIRRelabel:
 
     def percentiles(self, traj: Trajectory, tasks: np.ndarray, ctx: RelabelContext) -> np.ndarray:
         """P̂(τ, v) for each candidate (Algorithm 4, line 5). ``(K,)``."""
-        returns = trajectory_returns(traj, tasks, ctx)
+        return self._returns_and_percentiles(traj, tasks, ctx)[1]
+
+    def _returns_and_percentiles(
+        self, traj: Trajectory, tasks: np.ndarray, ctx: RelabelContext
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """R(τ|v) and P̂(τ, v), ``(K,)`` each.
+
+        τ is evaluated in the same XLA call as the cached trajectories (as row 0 of one
+        ``(1 + N, T)`` batch), so a trajectory equal to a cached one ties exactly, as the ≥ of
+        Eq. 3.4 requires, and the program has one shape for the whole run.
+        """
         cache = ctx.cache
-        if cache is None or cache.size == 0:
-            return np.ones(len(tasks), np.float32)
-        fn = self._compiled(ctx)
-        cached = np.asarray(fn(cache.obs, cache.actions, cache.next_obs, cache.mask, tasks))
+        if cache is None:
+            cache = TrajectoryCache(1, len(traj), traj.obs.shape[-1], traj.actions.shape[-1])
+        horizon = cache.obs.shape[1]
+        pad = [(0, horizon - len(traj)), (0, 0)]
+        mask = np.zeros((1, horizon), np.float32)
+        mask[0, : len(traj)] = 1.0
+
+        def stacked(new: np.ndarray, cached: np.ndarray) -> np.ndarray:
+            return np.concatenate([np.pad(new, pad)[None], cached])
+
+        all_returns = np.asarray(self._compiled(ctx)(
+            stacked(traj.obs, cache.obs), stacked(traj.actions, cache.actions),
+            stacked(traj.next_obs, cache.next_obs), np.concatenate([mask, cache.mask]), tasks,
+        ))  # (K, 1 + capacity)
+        returns, cached = all_returns[:, 0], all_returns[:, 1:]
+        if cache.size == 0:
+            return returns, np.ones(len(tasks), np.float32)
         valid = np.arange(cache.capacity) < cache.size
         beats = (returns[:, None] >= cached) & valid[None]
-        return beats.sum(axis=1).astype(np.float32) / cache.size
+        return returns, beats.sum(axis=1).astype(np.float32) / cache.size
 
     def _compiled(self, ctx: RelabelContext):
         key = (type(ctx.family), ctx.gamma)
@@ -149,8 +172,7 @@ class AIRRelabel:
         out = []
         for traj in trajectories:
             tasks = candidate_tasks(traj, ctx, self.k)
-            pct = self.percentiles(traj, tasks, ctx)
-            returns = trajectory_returns(traj, tasks, ctx)
+            returns, pct = self._returns_and_percentiles(traj, tasks, ctx)
             tie = advantages(traj, tasks, returns, ctx) if ctx.value_fn is not None else returns
             out.append(list(tasks[top_m((pct, tie), self.m)]))
         return out

@@ -128,11 +128,11 @@ def test_gather_and_sample_indices():
 def _marked(start, n):
     """n transitions whose fields all encode their global index start..start+n-1."""
     k = np.arange(start, start + n, dtype=np.float32)
-    return dict(
-        obs=np.stack([k, -k], 1), actions=np.stack([k + 0.5], 1), rewards=k * 2,
-        next_obs=np.stack([k + 1, -k - 1], 1), terminated=(k % 2).astype(np.float32),
-        tasks=np.stack([k, k, k], 1),
-    )
+    return {
+        "obs": np.stack([k, -k], 1), "actions": np.stack([k + 0.5], 1), "rewards": k * 2,
+        "next_obs": np.stack([k + 1, -k - 1], 1), "terminated": (k % 2).astype(np.float32),
+        "tasks": np.stack([k, k, k], 1),
+    }
 
 
 def test_fifo_wraparound_keeps_latest_capacity_items():

@@ -12,8 +12,7 @@ import pytest
 
 from taskrl.data import Trajectory, TrajectoryCache
 from taskrl.errors import TaskRLError
-from taskrl.relabel import RELABELERS, RelabelContext, make_relabeler
-from taskrl.relabel import strategies
+from taskrl.relabel import RELABELERS, RelabelContext, make_relabeler, strategies
 from taskrl.relabel.base import candidate_tasks, trajectory_returns
 from taskrl.relabel.strategies import (
     AdvantageRelabel,
@@ -85,7 +84,7 @@ def toy_setup(cached_features=((1.0, 0.0), (0.0, 1.0)), value_fn=None, fixed=FIX
         cache.add(const_traj(f))
     ctx = RelabelContext(family=fam, gamma=GAMMA, rng=np.random.default_rng(0), cache=cache,
                          value_fn=value_fn)
-    return fam, ctx
+    return ctx
 
 
 def pick(relabeler, traj, ctx):
@@ -109,7 +108,7 @@ def test_candidate_tasks_own_z_first_then_random():
 
 
 def test_trajectory_returns_hand_computed():
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     traj = const_traj((0.6, 0.6))
     tasks = np.array([E1, DIAG, BIG, (0.0, -1.0)], np.float32)
     expected = np.array([0.6 * S, 1.2 * math.sqrt(0.5) * S, 1.8 * S, -0.6 * S])
@@ -118,7 +117,7 @@ def test_trajectory_returns_hand_computed():
 
 def test_trajectory_returns_discounting_order():
     # Reward 1 only at t = 2 → R = γ².
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     obs = np.zeros((H, 3), np.float32)
     obs[2, 0] = 1.0
     traj = Trajectory(obs, np.zeros((H, 1), np.float32), obs, np.zeros(H, bool),
@@ -135,7 +134,7 @@ def test_air_picks_the_task_where_trajectory_beats_the_cache():
     #   own (0,−1): −0.6 vs {0, −1}  → P = 1/2      E1: 0.6 vs {1, 0} → 1/2
     #   E2: 0.6 vs {0, 1}            → 1/2          DIAG: 0.849 vs {0.707, 0.707} → 1
     #   BIG (3,0): 1.8 vs {3, 0}     → 1/2  (largest raw return, but not a demonstration)
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     traj = const_traj((0.6, 0.6))
     air = AIRRelabel(k=K, m=1)
     tasks = candidate_tasks(traj, ctx, K)
@@ -147,7 +146,7 @@ def test_air_picks_the_task_where_trajectory_beats_the_cache():
 
 def test_air_top_m_ties_broken_by_raw_return_without_value_fn():
     # m = 2: DIAG (P = 1), then among the P = 1/2 ties the highest return: BIG (1.8 S).
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     out = pick(AIRRelabel(k=K, m=2), const_traj((0.6, 0.6)), ctx)
     np.testing.assert_allclose(out, [DIAG, BIG], rtol=1e-6)
 
@@ -159,7 +158,7 @@ def test_air_ties_broken_by_advantage_with_value_fn():
     def value_fn(s, z):
         return 10.0 * z[:, 0] * s[:, 2]
 
-    fam, ctx = toy_setup(value_fn=value_fn)
+    ctx = toy_setup(value_fn=value_fn)
     out = pick(AIRRelabel(k=K, m=2), const_traj((0.6, 0.6)), ctx)
     np.testing.assert_allclose(out, [DIAG, E2], rtol=1e-6)
 
@@ -174,18 +173,18 @@ def test_air_equal_percentile_higher_advantage_wins_over_higher_return():
     def value_fn(s, z):
         return np.where(z[:, 0] > 1.5, 5.0, 0.0) * s[:, 2]
 
-    _, ctx = toy_setup(cached_features=[(0.0, 0.0)], value_fn=value_fn, fixed=[A, B])
+    ctx = toy_setup(cached_features=[(0.0, 0.0)], value_fn=value_fn, fixed=[A, B])
     air = AIRRelabel(k=3, m=1)
     np.testing.assert_allclose(air.percentiles(traj, candidate_tasks(traj, ctx, 3), ctx),
                                [0.0, 1.0, 1.0])
     np.testing.assert_allclose(pick(air, traj, ctx), [B])
-    _, ctx = toy_setup(cached_features=[(0.0, 0.0)], value_fn=None, fixed=[A, B])
+    ctx = toy_setup(cached_features=[(0.0, 0.0)], value_fn=None, fixed=[A, B])
     np.testing.assert_allclose(pick(air, traj, ctx), [A])
 
 
 @pytest.mark.parametrize("empty", ["none", "size0"])
 def test_air_empty_cache_tie_break_decides(empty):
-    fam, ctx = toy_setup(cached_features=[])
+    ctx = toy_setup(cached_features=[])
     if empty == "none":
         ctx.cache = None
     traj = const_traj((0.6, 0.6))
@@ -201,11 +200,24 @@ def test_air_empty_cache_tie_break_decides(empty):
 
 def test_air_percentile_excludes_stale_slots_and_counts_only_size():
     # Percentile is over the N = size filled slots only; empty slots (zeros) must not count.
-    fam, ctx = toy_setup(cached_features=[(1.0, 0.0)])  # one cached trajectory, capacity 8
+    ctx = toy_setup(cached_features=[(1.0, 0.0)])  # one cached trajectory, capacity 8
     traj = const_traj((0.6, 0.6))
     p = AIRRelabel(k=K).percentiles(traj, candidate_tasks(traj, ctx, K), ctx)
     # own: −0.6 vs 0 → 0; E1: 0.6 vs 1 → 0; E2: 0.6 vs 0 → 1; DIAG: 0.85 vs 0.71 → 1; BIG → 0.
     np.testing.assert_allclose(p, [0.0, 0.0, 1.0, 1.0, 0.0])
+
+
+def test_air_ties_with_cached_trajectories_count():
+    # Eq. 3.4 counts ties (≥). γ = 1 and features 0.5 keep every return exact in float32,
+    # so a cached copy of τ is an exact tie on every candidate.
+    half = (0.5, 0.5)
+    ctx = toy_setup(cached_features=[(0.5, 0.5), (1.0, 1.0)], fixed=[E1, E2, half, BIG])
+    ctx.gamma = 1.0
+    traj = const_traj((0.5, 0.5))
+    p = AIRRelabel(k=K).percentiles(traj, candidate_tasks(traj, ctx, K), ctx)
+    # R/H: own (0,−1): −0.5 vs {−0.5, −1} → 1; E1: 0.5 vs {0.5, 1} → 1/2; E2 → 1/2;
+    # (½, ½): 0.5 vs {0.5, 1} → 1/2; BIG: 1.5 vs {1.5, 3} → 1/2.
+    np.testing.assert_array_equal(p, [1.0, 0.5, 0.5, 0.5, 0.5])
 
 
 def _rollouts(env, rng, n, min_len=None):
@@ -282,13 +294,6 @@ def test_air_select_is_argmax_percentile_on_point_reacher():
         assert len(idx) == 1 and p[idx[0]] == p.max()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="AIR percentiles compare a NumPy return R(τ|v) (base.trajectory_returns) with "
-    "jitted-XLA returns of the cache (trajectory.discounted_returns, xp=jnp); the two float32 "
-    "results differ by ~1 ulp, so a cached copy of τ itself often fails 1{R(τ|v) ≥ R(τ_i|v)} "
-    "(Eq. 3.4) and the percentile drops from 1 to 0 on those candidates",
-)
 def test_air_identical_cached_trajectory_counts_as_beaten():
     # Cache full of copies of τ: every comparison is a tie, and Eq. 3.4 counts ties (≥),
     # so every candidate's percentile must be exactly 1.
@@ -308,7 +313,7 @@ def test_air_identical_cached_trajectory_counts_as_beaten():
 
 def test_air_uses_candidate_tasks_hook(monkeypatch):
     # Candidates come from strategies.candidate_tasks: patching it fixes them exactly.
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     fixed = np.array([(0.0, -1.0), DIAG, E1], np.float32)
     monkeypatch.setattr(strategies, "candidate_tasks", lambda traj, ctx, k: fixed)
     np.testing.assert_allclose(pick(AIRRelabel(k=3), const_traj((0.6, 0.6)), ctx), [DIAG])
@@ -326,7 +331,7 @@ def test_advantage_picks_argmax_return_minus_value():
         calls.append((np.array(s), np.array(z)))
         return 10.0 * z[:, 0] * s[:, 2]
 
-    fam, ctx = toy_setup(value_fn=value_fn)
+    ctx = toy_setup(value_fn=value_fn)
     traj = const_traj((0.6, 0.6))
     np.testing.assert_allclose(pick(AdvantageRelabel(k=K, m=1), traj, ctx), [E2])
     np.testing.assert_allclose(pick(AdvantageRelabel(k=K, m=3), traj, ctx),
@@ -339,20 +344,20 @@ def test_advantage_picks_argmax_return_minus_value():
 
 
 def test_advantage_with_zero_value_is_max_reward():
-    fam, ctx = toy_setup(value_fn=lambda s, z: np.zeros(len(z)))
+    ctx = toy_setup(value_fn=lambda s, z: np.zeros(len(z)))
     traj = const_traj((0.6, 0.6))
     np.testing.assert_allclose(pick(AdvantageRelabel(k=K, m=2), traj, ctx), [BIG, DIAG],
                                rtol=1e-6)
 
 
 def test_advantage_without_value_fn_raises():
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     with pytest.raises(ValueError, match="value_fn"):
         AdvantageRelabel(k=K).select([const_traj((0.6, 0.6))], ctx)
 
 
 def test_max_reward_picks_argmax_return():
-    fam, ctx = toy_setup()
+    ctx = toy_setup()
     # f = (0.6, 0.6): returns/S own −0.6, E1 0.6, E2 0.6, DIAG 0.85, BIG 1.8 → BIG, DIAG.
     np.testing.assert_allclose(pick(MaxRewardRelabel(k=K, m=2), const_traj((0.6, 0.6)), ctx),
                                [BIG, DIAG], rtol=1e-6)
@@ -396,7 +401,8 @@ def test_random_relabel_m_tasks_inside_distribution():
 def test_none_relabel_returns_nothing():
     env = PointReacher()
     trajs = _rollouts(env, np.random.default_rng(21), 2)
-    assert NoRelabel().select(trajs, RelabelContext(env, 0.97, np.random.default_rng(0))) == [[], []]
+    ctx = RelabelContext(env, 0.97, np.random.default_rng(0))
+    assert NoRelabel().select(trajs, ctx) == [[], []]
 
 
 # ---------------------------------------------------------------------------------------
@@ -411,7 +417,7 @@ def test_her_future_goals_and_unchanged_non_goal_parts():
     gs = env.goal_slice
     non_goal = np.ones(6, bool)
     non_goal[gs] = False
-    offsets = []
+    own_step, later_step, distinct = 0, 0, []
     for traj, sets in zip(trajs, out, strict=True):
         T = len(traj)
         assert len(sets) == 2
@@ -423,13 +429,17 @@ def test_her_future_goals_and_unchanged_non_goal_parts():
             for t in range(T):
                 # Goal at step t is one achieved at some k ≥ t (and not one from the past).
                 match = np.flatnonzero(np.all(np.isclose(achieved, z[t, gs], atol=1e-6), axis=1))
-                assert len(match) >= 1 and match.max() >= t
-                offsets.append(match.max() - t)
+                assert np.any(match >= t), (t, match)
+                if t < T - 1:
+                    own_step += int(t in match)
+                    later_step += int(np.any(match > t))
             # The last step can only use its own achieved goal.
             np.testing.assert_allclose(z[-1, gs], achieved[-1], atol=1e-6)
-    # "future", not "final" or "episode": some goals are strictly later than t, some at t.
-    offsets = np.array(offsets)
-    assert (offsets > 0).mean() > 0.5 and (offsets == 0).any()
+            distinct.append(len(np.unique(z[:, gs], axis=0)))
+    # "future" (k ~ U{t..T−1}), neither "final" (k = T−1) nor "next" (k = t): before the last
+    # step, both k = t and k > t occur, and each set uses many different achieved goals.
+    assert own_step > 0 and later_step > own_step
+    assert min(distinct) > 3
 
 
 def test_her_relabeled_goal_reward_matches_family_reward():

@@ -403,7 +403,7 @@ def test_set_task_takes_effect(cls):
     z = env.sample_tasks(np.random.default_rng(14), 1)[0]
     env.set_task(z)
     np.testing.assert_array_equal(env.task, z)
-    obs, info = env.reset()
+    _, info = env.reset()
     np.testing.assert_array_equal(info["task"], z)
     z2 = env.sample_tasks(np.random.default_rng(15), 1)[0]
     _, info = env.reset(options={"task": z2})
