@@ -1,6 +1,7 @@
 """Frozen, typed run configuration; ``key=value`` overrides with validation.
 
-A preset is a :class:`GHConfig` instance registered in :mod:`taskrl.presets`.
+A preset is a config instance (one :class:`RunConfig` subclass per algorithm) registered in
+:mod:`taskrl.presets`.
 """
 
 from __future__ import annotations
@@ -14,13 +15,59 @@ from taskrl.errors import TaskRLError
 
 
 @dataclass(frozen=True)
-class GHConfig:
-    """Generalized Hindsight with multi-task SAC (thesis 001, Algorithm 3)."""
+class RunConfig:
+    """Fields every algorithm's config shares: identity, budget and schedule of a run."""
 
     preset: str = "custom"
     """Name of the preset this config came from (informational)."""
     algo: str = "gh_sac"
-    """Algorithm; ``gh_sac`` is multi-task SAC with a relabeler."""
+    """Algorithm: ``gh_sac`` (multi-task SAC with a relabeler)."""
+    seed: int = 0
+    """Seed of every random number generator of the run."""
+    total_steps: int = 20_000
+    """Environment steps to train for."""
+    eval_every: int = 1000
+    """Evaluate the deterministic policy every this many env steps."""
+    checkpoint_every: int = 2000
+    """Write a checkpoint every this many env steps (and at the end)."""
+    keep_checkpoints: int = 2
+    """How many most recent checkpoints to keep."""
+
+    def validate(self) -> RunConfig:
+        """Check value ranges; raises :class:`TaskRLError` with what to change."""
+        self._check_positive("total_steps", "eval_every", "checkpoint_every", "keep_checkpoints")
+        return self
+
+    def _check_positive(self, *names: str, allow_zero: bool = False) -> None:
+        for name in names:
+            value = getattr(self, name)
+            if value < 0 or (value == 0 and not allow_zero):
+                raise TaskRLError(f"{name} must be {'>=' if allow_zero else '>'} 0, got {value}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        """Rebuild a config (of the class named by ``d["algo"]``) from :meth:`to_dict` output."""
+        target = CONFIG_TYPES.get(d.get("algo", "gh_sac"))
+        if target is None:
+            raise TaskRLError(f"unknown algo {d.get('algo')!r}; valid: {', '.join(CONFIG_TYPES)}")
+        hints = typing.get_type_hints(target)
+        unknown = set(d) - set(hints)
+        if unknown:
+            raise TaskRLError(
+                f"unknown config key(s) {sorted(unknown)}; valid: {', '.join(sorted(hints))}"
+            )
+        values = {k: tuple(v) if typing.get_origin(hints[k]) is tuple else v for k, v in d.items()}
+        return target(**values)
+
+
+@dataclass(frozen=True)
+class GHConfig(RunConfig):
+    """Generalized Hindsight with multi-task SAC (thesis 001, Algorithm 3)."""
+
     env: str = "PointReacher"
     """Task family name (see ``taskrl.tasks.TASK_FAMILIES``)."""
     relabeler: str = "air"
@@ -31,8 +78,6 @@ class GHConfig:
     """N: number of most recent trajectories AIR compares against."""
     n_relabels: int = 1
     """m: relabeled copies stored per trajectory (besides the original)."""
-    total_steps: int = 20_000
-    """Environment steps to train for."""
     steps_per_loop: int = 20
     """Env steps collected per train loop (rounded up to whole episodes)."""
     updates_per_loop: int = 100
@@ -51,34 +96,21 @@ class GHConfig:
     """Replay capacity in transitions (original and relabeled copies together)."""
     warmup_steps: int = 1000
     """Env steps collected before the first update."""
-    eval_every: int = 1000
-    """Evaluate the deterministic policy on the fixed eval tasks every this many env steps."""
-    checkpoint_every: int = 2000
-    """Write a checkpoint every this many env steps (and at the end)."""
-    keep_checkpoints: int = 2
-    """How many most recent checkpoints to keep."""
-    seed: int = 0
-    """Seed of every random number generator of the run."""
 
     def validate(self) -> GHConfig:
-        """Check value ranges; raises :class:`TaskRLError` with what to change."""
         from taskrl.relabel import RELABELERS
         from taskrl.tasks import TASK_FAMILIES
 
+        super().validate()
         if self.env not in TASK_FAMILIES:
             raise TaskRLError(f"env={self.env!r} is unknown; valid: {', '.join(TASK_FAMILIES)}")
         if self.relabeler not in RELABELERS:
             raise TaskRLError(
                 f"relabeler={self.relabeler!r} is unknown; valid: {', '.join(RELABELERS)}"
             )
-        positive = ("n_candidates", "cache_size", "total_steps", "steps_per_loop", "batch_size",
-                    "replay_size", "eval_every", "checkpoint_every", "keep_checkpoints")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise TaskRLError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("n_relabels", "updates_per_loop", "warmup_steps"):
-            if getattr(self, name) < 0:
-                raise TaskRLError(f"{name} must be >= 0, got {getattr(self, name)}")
+        self._check_positive("n_candidates", "cache_size", "steps_per_loop", "batch_size",
+                             "replay_size")
+        self._check_positive("n_relabels", "updates_per_loop", "warmup_steps", allow_zero=True)
         if not 0.0 < self.gamma <= 1.0:
             raise TaskRLError(f"gamma must be in (0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
@@ -87,23 +119,8 @@ class GHConfig:
             raise TaskRLError("lr must be > 0 and hidden must list at least one layer width")
         return self
 
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> GHConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise TaskRLError(
-                f"unknown config key(s) {sorted(unknown)}; valid: {', '.join(sorted(known))}"
-            )
-        d = dict(d)
-        if "hidden" in d:
-            d["hidden"] = tuple(int(x) for x in d["hidden"])
-        return cls(**d)
+CONFIG_TYPES: dict[str, type[RunConfig]] = {"gh_sac": GHConfig}
 
 
 def _parse_value(name: str, raw: str, hint: Any) -> Any:
@@ -128,7 +145,7 @@ def _parse_value(name: str, raw: str, hint: Any) -> Any:
     raise TaskRLError(f"{name}={raw!r} is not a valid {type_name}")
 
 
-def apply_overrides(config: GHConfig, overrides: list[str]) -> GHConfig:
+def apply_overrides(config: RunConfig, overrides: list[str]) -> RunConfig:
     """Apply ``key=value`` strings to a config; unknown keys list the valid ones."""
     hints = typing.get_type_hints(type(config))
     changes: dict[str, Any] = {}

@@ -28,7 +28,7 @@ from taskrl.checkpoint import (
     prune_checkpoints,
     save_checkpoint,
 )
-from taskrl.config import GHConfig
+from taskrl.config import RunConfig
 from taskrl.errors import TaskRLError
 from taskrl.trainers import Trainer, make_trainer
 
@@ -37,7 +37,7 @@ class NonFiniteLossError(TaskRLError):
     """A training metric became NaN or infinite; the run keeps its last good checkpoint."""
 
 
-def default_run_dir(config: GHConfig, root: Path = Path("runs")) -> Path:
+def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return root / config.preset / f"seed{config.seed}-{stamp}"
 
@@ -58,11 +58,11 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
     return _read_jsonl(Path(run_dir) / "metrics.jsonl")
 
 
-def load_config(run_dir: Path) -> GHConfig:
+def load_config(run_dir: Path) -> RunConfig:
     path = Path(run_dir) / "config.yaml"
     if not path.exists():
         raise TaskRLError(f"{run_dir} is not a run directory (no config.yaml)")
-    return GHConfig.from_dict(yaml.safe_load(path.read_text())).validate()
+    return RunConfig.from_dict(yaml.safe_load(path.read_text())).validate()
 
 
 @dataclass
@@ -76,7 +76,7 @@ class RunResult:
 class Run:
     """Owns one run directory and drives a :class:`Trainer` through its schedule."""
 
-    def __init__(self, run_dir: Path, config: GHConfig, trainer: Trainer) -> None:
+    def __init__(self, run_dir: Path, config: RunConfig, trainer: Trainer) -> None:
         self.run_dir = Path(run_dir)
         self.config = config
         self.trainer = trainer
@@ -87,7 +87,7 @@ class Run:
 
     # ---- construction -----------------------------------------------------------------
     @classmethod
-    def create(cls, config: GHConfig, run_dir: Path | None = None) -> Run:
+    def create(cls, config: RunConfig, run_dir: Path | None = None) -> Run:
         """Start a new run; an existing non-empty run dir is never overwritten."""
         config.validate()
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
@@ -175,7 +175,8 @@ class Run:
             kept = f"kept its last good checkpoint {ckpts[-1]}" if ckpts else "has no checkpoint yet"
             raise NonFiniteLossError(
                 f"non-finite {', '.join(bad)} after env step {self.trainer.env_steps}; the run "
-                f"stopped and {kept}; start a new run with a lower lr (now {self.config.lr})"
+                f"stopped and {kept}; start a new run with a lower lr"
+                + (f" (now {self.config.lr})" if hasattr(self.config, "lr") else "")
             )
 
     def save(self) -> Path:

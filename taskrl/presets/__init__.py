@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from taskrl.config import GHConfig
+from taskrl.config import RunConfig
 from taskrl.errors import TaskRLError
 from taskrl.presets import gh_fig3_4
 
-PRESETS: dict[str, tuple[GHConfig, str]] = {**gh_fig3_4.presets()}
+PRESETS: dict[str, tuple[RunConfig, str]] = {**gh_fig3_4.presets()}
 
 
-def get_preset(name: str) -> GHConfig:
+def get_preset(name: str) -> RunConfig:
     if name not in PRESETS:
         raise TaskRLError(
             f"unknown preset {name!r}; valid: {', '.join(PRESETS)} (see `taskrl list`)"
