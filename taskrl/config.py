@@ -120,7 +120,64 @@ class GHConfig(RunConfig):
         return self
 
 
-CONFIG_TYPES: dict[str, type[RunConfig]] = {"gh_sac": GHConfig}
+@dataclass(frozen=True)
+class VMPOConfig(RunConfig):
+    """V-MPO with a memory core and PopArt; replay ratio (thesis 003, Algorithms 1-2)."""
+
+    algo: str = "vmpo"
+    env: str = "Ant-v5"
+    """A gymnasium env id (e.g. ``Ant-v5``) or ``CueRecall[:length]`` (memory sanity task)."""
+    core: str = "mlp"
+    """Memory core: gtrxl | gru | mlp."""
+    d_model: int = 256
+    """Core feature width (GTrXL d_model, GRU width, MLP layer width)."""
+    core_layers: int = 2
+    """Layers of the core (GTrXL layers or MLP layers; unused by the GRU)."""
+    num_heads: int = 4
+    """GTrXL attention heads."""
+    memory_len: int = 64
+    """GTrXL memory length M."""
+    n_envs: int = 16
+    """Environments stepped together by the sampler (one process, batched action selection)."""
+    segment_length: int = 40
+    """n: transitions per segment (unroll length; thesis App. B.1: 40 for Gym)."""
+    batch_size: int = 64
+    """B: segments per learner batch (App. B.1: 64 for Gym)."""
+    replay_ratio: float = 1.0
+    """Segments sampled / segments added (Algorithm 2); 1 = each segment used once."""
+    t_target: int = 100
+    """Learner steps between behaviour-policy updates π_old ← π."""
+    lr: float = 1e-4
+    """Adam learning rate (App. B)."""
+    gamma: float = 0.99
+    """Discount (App. B)."""
+    eps_eta: float = 0.01
+    """ε_η of the temperature loss (thesis; the original code used 0.1)."""
+    eps_alpha_mu: float = 0.0075
+    """ε of the mean KL constraint."""
+    eps_alpha_sigma: float = 1e-5
+    """ε of the covariance KL constraint."""
+    popart_beta: float = 1e-4
+    """PopArt statistics step size β."""
+    tanh_mean: bool = False
+    """Squash the policy mean with tanh (App. C does, for Meta-World)."""
+    eval_episodes: int = 2
+    """Episodes of the deterministic (mean) policy per evaluation."""
+
+    def validate(self) -> VMPOConfig:
+        super().validate()
+        if self.core not in ("gtrxl", "gru", "mlp"):
+            raise TaskRLError(f"core={self.core!r} is unknown; valid: gtrxl, gru, mlp")
+        self._check_positive("d_model", "core_layers", "num_heads", "memory_len", "n_envs",
+                             "segment_length", "batch_size", "t_target", "eval_episodes")
+        if self.replay_ratio <= 0 or self.lr <= 0:
+            raise TaskRLError("replay_ratio and lr must be > 0")
+        if not 0.0 < self.gamma <= 1.0:
+            raise TaskRLError(f"gamma must be in (0, 1], got {self.gamma}")
+        return self
+
+
+CONFIG_TYPES: dict[str, type[RunConfig]] = {"gh_sac": GHConfig, "vmpo": VMPOConfig}
 
 
 def _parse_value(name: str, raw: str, hint: Any) -> Any:

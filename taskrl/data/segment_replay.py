@@ -32,6 +32,7 @@ class SegmentReplay:
         self, fields: Mapping[str, tuple[tuple[int, ...], Any]], segment_length: int,
         batch_size: int = 128, t_target: int = 100, replay_ratio: float = 1.0,
         capacity: int | None = None,
+        segment_fields: Mapping[str, tuple[tuple[int, ...], Any]] | None = None,
     ) -> None:
         if not fields:
             raise TaskRLError("SegmentReplay needs at least one field")
@@ -48,6 +49,12 @@ class SegmentReplay:
             name: np.zeros((self.capacity, self.segment_length, *shape), dt)
             for name, (shape, dt) in self.specs.items()
         }
+        # Per-segment (not per-step) fields, e.g. a recurrent core's state at the segment start.
+        self.segment_specs = {
+            name: (tuple(shape), np.dtype(dt)) for name, (shape, dt) in (segment_fields or {}).items()
+        }
+        for name, (shape, dt) in self.segment_specs.items():
+            self.data[name] = np.zeros((self.capacity, *shape), dt)
         self.size = 0
         self.pos = 0
         self.added = 0
@@ -62,7 +69,7 @@ class SegmentReplay:
 
         When full, the oldest segments are overwritten first (FIFO).
         """
-        missing = set(self.specs) - set(segments)
+        missing = (set(self.specs) | set(self.segment_specs)) - set(segments)
         if missing:
             raise TaskRLError(f"segments lack fields {sorted(missing)}")
         n = int(np.shape(segments[next(iter(self.specs))])[0])
@@ -72,12 +79,18 @@ class SegmentReplay:
                 raise TaskRLError(
                     f"field {name!r} has shape {tuple(np.shape(segments[name]))}, want {want}"
                 )
+        for name, (shape, _) in self.segment_specs.items():
+            if tuple(np.shape(segments[name])) != (n, *shape):
+                raise TaskRLError(
+                    f"segment field {name!r} has shape {tuple(np.shape(segments[name]))}, "
+                    f"want {(n, *shape)}"
+                )
         if n == 0:
             return
         # Only the newest ``capacity`` of a too-large add survive; keep that FIFO-consistent.
         skip = max(0, n - self.capacity)
         idx = (self.pos + skip + np.arange(n - skip)) % self.capacity
-        for name in self.specs:
+        for name in self.data:
             self.data[name][idx] = np.asarray(segments[name])[skip:]
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))

@@ -47,7 +47,7 @@ def load_curves(run_dirs: list[Path]) -> list[RunCurve]:
         if not rows:
             continue
         curves.append(RunCurve(
-            run_dir=d, env=cfg.get("env", "?"), label=cfg.get("relabeler", cfg.get("algo", "?")),
+            run_dir=d, env=cfg.get("env", "?"), label=cfg.get("relabeler") or cfg.get("preset", "?"),
             seed=int(cfg.get("seed", 0)),
             steps=np.array([r["env_steps"] for r in rows], float),
             returns=np.array([r["eval_return"] for r in rows], float),

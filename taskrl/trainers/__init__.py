@@ -14,7 +14,11 @@ def make_trainer(config: Any) -> Trainer:
         from taskrl.trainers.gh_sac import GHSACTrainer
 
         return GHSACTrainer(config)
-    raise TaskRLError(f"unknown algo {config.algo!r}; valid: gh_sac")
+    if config.algo == "vmpo":
+        from taskrl.trainers.vmpo import VMPOTrainer
+
+        return VMPOTrainer(config)
+    raise TaskRLError(f"unknown algo {config.algo!r}; valid: gh_sac, vmpo")
 
 
 __all__ = ["Trainer", "make_trainer"]

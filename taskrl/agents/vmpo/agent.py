@@ -1,0 +1,193 @@
+"""V-MPO agent (thesis 003, Algorithm 1 / 2): online params θ, φ, behaviour params θ_old,
+Lagrange multipliers, PopArt statistics and one Adam optimiser, updated by one jitted step.
+
+The learner step (Algorithm 2, lines 7-9) on a batch of segments:
+1. n-step returns G (Eq. 2.13) bootstrapped from the online value at the segment's last state;
+2. PopArt statistics update on G and the output-preserving head rescaling (Eq. 2.22-2.23);
+3. the loss of Eq. 2.4 on normalised values/targets, with advantages (G − V)/σ_task so that
+   the temperature sees one scale for every task; KL terms against π_old (Eq. 2.9-2.11);
+4. Adam on (θ, φ, η, α_μ, α_Σ); π_old ← π every ``t_target`` learner steps (line 3 / 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from taskrl.agents.vmpo.losses import (
+    VMPOMultipliers,
+    init_multipliers,
+    nstep_returns,
+    vmpo_loss,
+)
+from taskrl.agents.vmpo.networks import VMPONetwork
+from taskrl.nets.popart import (
+    PopArtState,
+    init_popart,
+    normalize,
+    popart_update,
+    select_task,
+    unnormalize,
+)
+
+sg = jax.lax.stop_gradient
+
+
+@dataclass(frozen=True)
+class VMPOSettings:
+    """Learner settings (thesis 003 appendix B defaults)."""
+
+    lr: float = 1e-4
+    gamma: float = 0.99
+    t_target: int = 100
+    eps_eta: float = 0.01
+    eps_alpha_mu: float = 0.0075
+    eps_alpha_sigma: float = 1e-5
+    popart_beta: float = 1e-4
+    max_grad_norm: float = 0.0
+    """Global gradient-norm clip (0 = none; the thesis does not clip)."""
+
+
+class VMPOState(NamedTuple):
+    params: Any
+    target_params: Any
+    multipliers: VMPOMultipliers
+    popart: PopArtState
+    opt_state: Any
+    learner_steps: jax.Array
+
+
+def state_batch_axis(state: Any) -> Any:
+    """Batch axis of each core-state leaf: GTrXL memory is ``(L, B, M, D)``, the rest batch-first."""
+    from taskrl.nets.cores import GTrXLState
+
+    if isinstance(state, GTrXLState):
+        return GTrXLState(1, 0)
+    return jax.tree_util.tree_map(lambda _: 0, state)
+
+
+class VMPOAgent:
+    def __init__(self, obs_dim: int, act_dim: int, net: VMPONetwork, settings: VMPOSettings,
+                 seed: int) -> None:
+        self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
+        tx = [optax.adam(settings.lr)]
+        if settings.max_grad_norm > 0:
+            tx.insert(0, optax.clip_by_global_norm(settings.max_grad_norm))
+        self.opt = optax.chain(*tx)
+        self.state = self._init(seed)
+        self._learn = jax.jit(self._learn_impl)
+        self._step = jax.jit(self._step_impl)
+
+    def _init(self, seed: int) -> VMPOState:
+        key = jax.random.PRNGKey(seed)
+        obs = jnp.zeros((1, 2, self.obs_dim))
+        state0 = self.initial_core_state(1)
+        params = self.net.init(key, obs, state0, jnp.zeros((1, 2), bool))
+        mult = init_multipliers()
+        return VMPOState(
+            params=params, target_params=params, multipliers=mult,
+            popart=init_popart(self.net.num_tasks),
+            opt_state=self.opt.init((params, mult)), learner_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def initial_core_state(self, batch: int) -> Any:
+        from taskrl.nets.cores import make_core
+
+        return make_core(self.net.core_kind, **dict(self.net.core_kwargs)).initial_state(batch)
+
+    # ---- acting ----------------------------------------------------------------------
+    def _step_impl(self, params, obs, core_state, reset):
+        mean, std, _, core_state = self.net.apply(params, obs, core_state, reset,
+                                                       method=VMPONetwork.step)
+        return mean, std, core_state
+
+    def act(self, obs: np.ndarray, core_state: Any, reset: np.ndarray,
+            rng: np.random.Generator | None, deterministic: bool = False,
+            behaviour: bool = True) -> tuple[np.ndarray, Any]:
+        """Sample a ~ π_old(·|history) (``behaviour``) or the online mean; one step per env.
+
+        ``obs: (N, obs_dim)``, ``reset: (N,)`` bool; returns actions ``(N, act_dim)`` and the
+        next core state (the cached memory: no recomputation of the segment)."""
+        params = self.state.target_params if behaviour else self.state.params
+        mean, std, core_state = self._step(params, obs, core_state, reset)
+        mean = np.asarray(mean)
+        if deterministic:
+            return mean, core_state
+        assert rng is not None
+        return (mean + np.asarray(std) * rng.standard_normal(mean.shape)).astype(np.float32), core_state
+
+    # ---- learning --------------------------------------------------------------------
+    def learn(self, batch: dict[str, np.ndarray], core_state: Any) -> dict[str, float]:
+        """One learner step on segments ``batch`` (fields ``(B, n + 1, ...)``; the last step
+        only provides the bootstrap state) starting from ``core_state``."""
+        self.state, info = self._learn(self.state, batch, core_state)
+        return {k: float(v) for k, v in info.items()}
+
+    def _learn_impl(self, state: VMPOState, batch: dict[str, jax.Array], core_state: Any):
+        s = self.settings
+        obs, resets = batch["obs"], batch["resets"]
+        task_ids = batch["task_ids"].astype(jnp.int32)
+        n = obs.shape[1] - 1
+        rewards, dones, actions = batch["rewards"][:, :n], batch["dones"][:, :n], batch["actions"][:, :n]
+        tid = task_ids[:, :n]
+
+        # 1. n-step returns from the online value at the last state (Eq. 2.13).
+        _, _, v_norm, _ = self.net.apply(state.params, obs, core_state, resets)
+        values = unnormalize(state.popart, select_task(v_norm, task_ids), task_ids)
+        returns = nstep_returns(rewards, dones, sg(values[:, n]), s.gamma)
+
+        # 2. PopArt (Eq. 2.22-2.23): statistics, then the head keeps its unnormalised outputs.
+        inner = state.params["params"]
+        popart, head = popart_update(state.popart, inner["v_out"], returns, tid, s.popart_beta)
+        params = {**state.params, "params": {**inner, "v_out": head}}
+        target_norm = normalize(popart, returns, tid)
+
+        # 3. π_old on the same histories (no gradient).
+        mean_old, std_old, _, _ = self.net.apply(state.target_params, obs, core_state, resets)
+        mean_old, std_old = sg(mean_old[:, :n]), sg(std_old[:, :n])
+
+        def loss_fn(p, mult):
+            mean, std, vn, _ = self.net.apply(p, obs, core_state, resets)
+            vn = select_task(vn, task_ids)[:, :n]
+            adv = target_norm - sg(vn)
+            return vmpo_loss(
+                mult, mean[:, :n], std[:, :n], mean_old, std_old, actions, vn, target_norm,
+                eps_eta=s.eps_eta, eps_alpha_mu=s.eps_alpha_mu, eps_alpha_sigma=s.eps_alpha_sigma,
+                adv=adv,
+            )
+
+        (loss, info), grads = jax.value_and_grad(loss_fn, argnums=(0, 1), has_aux=True)(
+            params, state.multipliers
+        )
+        updates, opt_state = self.opt.update(grads, state.opt_state, (params, state.multipliers))
+        params, mult = optax.apply_updates((params, state.multipliers), updates)
+
+        # 4. π_old ← π every t_target learner steps.
+        steps = state.learner_steps + 1
+        refresh = steps % s.t_target == 0
+        target = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(refresh, new, old), params, state.target_params
+        )
+        info = {k: jnp.mean(v) for k, v in info.items()}
+        info.update({"loss": loss, "return_mean": jnp.mean(returns),
+                     "popart_sigma": jnp.mean(jnp.sqrt(jnp.maximum(popart.nu - popart.mu**2, 1e-8)))})
+        return VMPOState(params, target, mult, popart, opt_state, steps), info
+
+    # ---- checkpoint state ------------------------------------------------------------
+    def state_leaves(self) -> list[np.ndarray]:
+        return [np.asarray(x) for x in jax.tree_util.tree_leaves(self.state)]
+
+    def load_state_leaves(self, leaves: list[np.ndarray]) -> None:
+        template, treedef = jax.tree_util.tree_flatten(self.state)
+        if len(leaves) != len(template) or any(
+            a.shape != b.shape for a, b in zip(leaves, template, strict=True)
+        ):
+            raise ValueError("checkpoint does not match this V-MPO agent's structure")
+        self.state = jax.tree_util.tree_unflatten(
+            treedef, [jnp.asarray(x, dtype=t.dtype) for x, t in zip(leaves, template, strict=True)]
+        )

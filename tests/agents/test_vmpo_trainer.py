@@ -1,0 +1,74 @@
+"""V-MPO trainer: learning a trivial task, replay-ratio bookkeeping, π_old refresh, presets."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import jax
+import numpy as np
+import pytest
+
+from taskrl.config import VMPOConfig
+from taskrl.presets import get_preset
+from taskrl.run import Run, read_metrics
+from taskrl.trainers.vmpo import VMPOTrainer
+
+TINY = VMPOConfig(env="CueRecall:1", core="mlp", d_model=32, n_envs=8, segment_length=4,
+                  batch_size=8, t_target=5, lr=1e-3, replay_ratio=2.0, eval_episodes=10,
+                  total_steps=10_000)
+
+
+def test_vmpo_learns_a_one_step_task() -> None:
+    # CueRecall:1: the cue is visible at the only step and the reward is cue * a, so a
+    # memoryless policy can reach 1 (random policy: 0 in expectation).
+    tr = VMPOTrainer(TINY.validate())
+    before = tr.evaluate()["eval_return"]
+    for _ in range(250):
+        tr.train_loop()
+    after = tr.evaluate()["eval_return"]
+    assert after > 0.8, (before, after)
+    assert after > before + 0.3
+
+
+def test_replay_ratio_and_target_refresh() -> None:
+    cfg = replace(TINY, replay_ratio=4.0, t_target=3).validate()
+    tr = VMPOTrainer(cfg)
+    for _ in range(12):
+        tr.train_loop()
+    # 12 loops × 8 segments = 96 added; ratio 4 → 384 sampled = 48 batches of 8.
+    assert tr.replay.added == 96
+    assert tr.replay.sampled == 384 and tr.learner_steps == 48
+    assert tr.replay.replay_ratio == pytest.approx(4.0)
+    # 48 learner steps, t_target 3 → π_old was just refreshed: it equals the online params.
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b)),
+                                  tr.agent.state.params, tr.agent.state.target_params)
+    assert all(jax.tree_util.tree_leaves(same))
+    tr.train_loop()  # one more step (49): π_old now lags
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b)),
+                                  tr.agent.state.params, tr.agent.state.target_params)
+    assert not all(jax.tree_util.tree_leaves(same))
+
+
+def test_recurrent_core_state_is_stored_per_segment() -> None:
+    cfg = replace(TINY, env="CueRecall", core="gru", segment_length=4).validate()
+    tr = VMPOTrainer(cfg)
+    tr.train_loop()
+    tr.train_loop()
+    slots = tr.replay.chronological_indices()
+    h0 = tr.replay.data["core/0"][slots]
+    assert h0.shape == (16, 32)
+    np.testing.assert_array_equal(h0[:8], 0.0)  # first segments start from the initial state
+    assert np.abs(h0[8:]).sum() > 0  # later ones carry the GRU state at their start
+
+
+@pytest.mark.parametrize("preset", ["vmpo-cue-gtrxl", "vmpo-ant-replay4"])
+def test_presets_run_end_to_end(tmp_path, preset: str) -> None:
+    cfg = replace(get_preset(preset), n_envs=2, segment_length=8, batch_size=2, total_steps=64,
+                  eval_every=32, checkpoint_every=32, eval_episodes=1, d_model=16, memory_len=8)
+    if preset.startswith("vmpo-ant"):
+        cfg = replace(cfg, total_steps=32, eval_every=32)
+    result = Run.create(cfg.validate(), tmp_path / "r").train(progress=False)
+    rows = read_metrics(result.run_dir)
+    assert rows[-1]["env_steps"] == cfg.total_steps
+    assert np.isfinite(result.final_eval_return)
+    assert any("loss" in r for r in rows)
