@@ -32,6 +32,12 @@ class CueRecall(gym.Env):
         self._t = 0
         return np.array([self._cue, 0.0], np.float32), {}
 
+    def get_extra_state(self) -> dict[str, Any]:
+        return {"cue": self._cue, "t": self._t}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self._cue, self._t = float(state["cue"]), int(state["t"])
+
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._t += 1
         last = self._t >= self.length

@@ -21,6 +21,7 @@ from taskrl.agents.vmpo.networks import VMPONetwork
 from taskrl.config import VMPOConfig
 from taskrl.data.segment_replay import SegmentReplay
 from taskrl.errors import TaskRLError
+from taskrl.rollout.env_state import get_env_state, set_env_state
 
 
 def make_vmpo_env(name: str) -> gym.Env:
@@ -175,15 +176,21 @@ class VMPOTrainer:
             returns.append(total)
         return {"eval_return": float(np.mean(returns)), "eval_returns": returns}
 
-    # ---- checkpoints (the agent, replay and counters; env states are not saved yet) -----
+    # ---- checkpoints: agent, replay, sampler (env states mid-episode, core state) -----
     def state_arrays(self) -> dict[str, np.ndarray]:
         out = {f"agent/{i:04d}": x for i, x in enumerate(self.agent.state_leaves())}
         out.update({f"replay/{k}": np.asarray(v) for k, v in self.replay.state_dict().items()})
+        out.update({f"core/{i}": x for i, x in enumerate(self._state_to_numpy(self.core_state))})
+        out.update({"sampler/obs": self.obs, "sampler/reset_flags": self.reset_flags,
+                    "sampler/ep_returns": self.ep_returns})
+        for i, env in enumerate(self.envs):
+            out[f"env/{i:04d}"] = get_env_state(env)[0]
         return out
 
     def state_meta(self) -> dict[str, Any]:
         return {"env_steps": self.env_steps, "loops": self.loops,
-                "learner_steps": self.learner_steps, "rng": self.rng.bit_generator.state}
+                "learner_steps": self.learner_steps, "rng": self.rng.bit_generator.state,
+                "envs": [get_env_state(env)[1] for env in self.envs]}
 
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         keys = sorted(k for k in arrays if k.startswith("agent/"))
@@ -192,3 +199,10 @@ class VMPOTrainer:
         self.env_steps, self.loops = int(meta["env_steps"]), int(meta["loops"])
         self.learner_steps = int(meta["learner_steps"])
         self.rng.bit_generator.state = meta["rng"]
+        n_core = len(jax.tree_util.tree_leaves(self._axes))
+        self.core_state = self._state_from_numpy([arrays[f"core/{i}"] for i in range(n_core)])
+        self.obs = arrays["sampler/obs"].copy()
+        self.reset_flags = arrays["sampler/reset_flags"].copy()
+        self.ep_returns = arrays["sampler/ep_returns"].copy()
+        for i, (env, env_meta) in enumerate(zip(self.envs, meta["envs"], strict=True)):
+            set_env_state(env, arrays[f"env/{i:04d}"], env_meta)
