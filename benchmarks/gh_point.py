@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _runs import run_queue, train_command
 
 RESULTS = Path(__file__).parent / "results"
 STRATEGIES = ("none", "random", "advantage", "air")
@@ -44,28 +46,16 @@ def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float 
 
 
 def run_all(root: Path, seeds: int, jobs: int, quick: bool) -> None:
-    queue = []
+    commands = []
     for env, (prefix, overrides) in SETTINGS.items():
         for strategy in STRATEGIES:
             for seed in range(seeds):
                 run_dir = root / env / strategy / f"seed{seed}"
                 if (run_dir / "checkpoints").exists():
                     continue  # finished or resumable runs are not redone
-                extra = QUICK if quick else overrides
-                queue.append([sys.executable, "-m", "taskrl.cli", "train", f"{prefix}-{strategy}",
-                              f"seed={seed}", *extra, "--run-dir", str(run_dir), "--no-progress"])
-    running: list[subprocess.Popen] = []
-    while queue or running:
-        while queue and len(running) < jobs:
-            cmd = queue.pop(0)
-            print("start:", " ".join(cmd[3:]), flush=True)
-            running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL))
-        time.sleep(1)
-        for proc in list(running):
-            if proc.poll() is not None:
-                running.remove(proc)
-                if proc.returncode != 0:
-                    raise SystemExit(f"run failed: {' '.join(proc.args[3:])}")
+                commands.append(train_command(f"{prefix}-{strategy}", seed,
+                                              QUICK if quick else overrides, run_dir))
+    run_queue(commands, jobs)
 
 
 def summarise(root: Path, seeds: int, wall_s: float, quick: bool) -> dict:

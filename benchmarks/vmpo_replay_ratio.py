@@ -1,0 +1,66 @@
+"""V-MPO replay ratio on Ant-v5 (thesis 003, Fig 5.1): ratios 1, 2, 4 at equal env steps.
+
+3 seeds × presets ``vmpo-ant-replay{1,2,4}`` as local processes, each for ``--steps`` env
+steps. Writes ``benchmarks/results/vmpo_replay_ratio.{json,md}`` and a learning-curve PNG.
+
+    python benchmarks/vmpo_replay_ratio.py [--steps 150000] [--seeds 3] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _runs import run_queue, train_command
+
+RESULTS = Path(__file__).parent / "results"
+RATIOS = (1, 2, 4)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--steps", type=int, default=150_000)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--root", default="runs/bench-vmpo_replay_ratio")
+    args = p.parse_args()
+    root = Path(args.root)
+    overrides = [f"total_steps={args.steps}", f"eval_every={args.steps // 6}",
+                 f"checkpoint_every={args.steps // 3}"]
+    t0 = time.time()
+    run_queue([train_command(f"vmpo-ant-replay{r}", s, overrides, root / f"replay{r}" / f"seed{s}")
+               for s in range(args.seeds) for r in RATIOS
+               if not (root / f"replay{r}" / f"seed{s}" / "checkpoints").exists()], args.jobs)
+    curves = load_curves(find_run_dirs([root]))
+    res: dict = {"env": "Ant-v5", "seeds": args.seeds, "env_steps": args.steps,
+                 "wall_clock_s": round(time.time() - t0, 1), "date": time.strftime("%Y-%m-%d"),
+                 "command": f"python benchmarks/vmpo_replay_ratio.py --steps {args.steps} "
+                            f"--seeds {args.seeds}", "ratios": {}}
+    lines = [f"`{res['command']}` ({res['date']}), Ant-v5, eval = return of the policy mean.", "",
+             "| replay ratio | seeds | final eval return (mean ± std) | best mean eval return |",
+             "|---|---|---|---|"]
+    for r in RATIOS:
+        group = [c for c in curves if c.label == f"vmpo-ant-replay{r}"]
+        steps, mean, std = aggregate(group)
+        finals = np.array([c.returns[-1] for c in group])
+        res["ratios"][str(r)] = {
+            "final_eval_return_mean": float(finals.mean()), "final_eval_return_std": float(finals.std()),
+            "curve_steps": steps.tolist(), "curve_mean": mean.tolist(), "curve_std": std.tolist()}
+        lines.append(f"| {r} | {len(group)} | {finals.mean():.1f} ± {finals.std():.1f} | {mean.max():.1f} |")
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "vmpo_replay_ratio.json").write_text(json.dumps(res, indent=2))
+    (RESULTS / "vmpo_replay_ratio.md").write_text("\n".join(lines) + "\n")
+    write_report([root], RESULTS / "vmpo_replay_ratio")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
