@@ -16,7 +16,8 @@ import gymnasium as gym
 import jax
 import numpy as np
 
-from taskrl.agents.vmpo.agent import VMPOAgent, VMPOSettings, state_batch_axis
+from taskrl.agents.vmpo.agent import VMPOAgent, state_batch_axis
+from taskrl.agents.vmpo.losses import VMPOHyperparams
 from taskrl.agents.vmpo.networks import VMPONetwork
 from taskrl.config import VMPOConfig
 from taskrl.data.segment_replay import SegmentReplay
@@ -56,10 +57,11 @@ class VMPOTrainer:
         obs_dim = self.envs[0].observation_space.shape[0]
         act_dim = space.shape[0]
         net = VMPONetwork(act_dim, cfg.core, _core_kwargs(cfg), num_tasks=1, tanh_mean=cfg.tanh_mean)
-        self.agent = VMPOAgent(obs_dim, act_dim, net, VMPOSettings(
-            lr=cfg.lr, gamma=cfg.gamma, t_target=cfg.t_target, eps_eta=cfg.eps_eta,
+        self.agent = VMPOAgent(obs_dim, act_dim, net, VMPOHyperparams(
+            lr=cfg.lr, gamma=cfg.gamma, t_target=cfg.t_target, batch_size=cfg.batch_size,
+            segment_length=cfg.segment_length, eps_eta=cfg.eps_eta,
             eps_alpha_mu=cfg.eps_alpha_mu, eps_alpha_sigma=cfg.eps_alpha_sigma,
-            popart_beta=cfg.popart_beta,
+            replay_ratio=cfg.replay_ratio, popart_beta=cfg.popart_beta,
         ), seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         core_state = self.agent.initial_core_state(cfg.n_envs)

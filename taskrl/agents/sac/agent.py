@@ -16,6 +16,7 @@ import optax
 
 from taskrl.agents.sac.losses import actor_loss, critic_loss, temperature_loss
 from taskrl.agents.sac.networks import Policy, TwinQ, sample_tanh_gaussian
+from taskrl.agents.state import state_from_leaves, state_to_leaves
 
 
 @dataclass(frozen=True)
@@ -73,18 +74,10 @@ class SACAgent:
 
     def state_leaves(self) -> list[np.ndarray]:
         """The agent state as a flat list of arrays (for checkpoints; no pickle)."""
-        return [np.asarray(x) for x in jax.tree_util.tree_leaves(self.state)]
+        return state_to_leaves(self.state)
 
     def load_state_leaves(self, leaves: list[np.ndarray]) -> None:
-        template, treedef = jax.tree_util.tree_flatten(self.state)
-        if len(leaves) != len(template):
-            raise ValueError(f"checkpoint has {len(leaves)} agent arrays, expected {len(template)}")
-        for got, want in zip(leaves, template, strict=True):
-            if got.shape != want.shape:
-                raise ValueError(f"checkpoint array shape {got.shape} != expected {want.shape}")
-        self.state = jax.tree_util.tree_unflatten(
-            treedef, [jnp.asarray(x, dtype=w.dtype) for x, w in zip(leaves, template, strict=True)]
-        )
+        self.state = state_from_leaves(self.state, leaves)
 
     # ---- acting -----------------------------------------------------------------------
     def act(

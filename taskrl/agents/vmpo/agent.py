@@ -11,7 +11,6 @@ The learner step (Algorithm 2, lines 7-9) on a batch of segments:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
@@ -19,7 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from taskrl.agents.state import state_from_leaves, state_to_leaves
 from taskrl.agents.vmpo.losses import (
+    VMPOHyperparams,
     VMPOMultipliers,
     init_multipliers,
     nstep_returns,
@@ -36,21 +37,6 @@ from taskrl.nets.popart import (
 )
 
 sg = jax.lax.stop_gradient
-
-
-@dataclass(frozen=True)
-class VMPOSettings:
-    """Learner settings (thesis 003 appendix B defaults)."""
-
-    lr: float = 1e-4
-    gamma: float = 0.99
-    t_target: int = 100
-    eps_eta: float = 0.01
-    eps_alpha_mu: float = 0.0075
-    eps_alpha_sigma: float = 1e-5
-    popart_beta: float = 1e-4
-    max_grad_norm: float = 0.0
-    """Global gradient-norm clip (0 = none; the thesis does not clip)."""
 
 
 class VMPOState(NamedTuple):
@@ -72,13 +58,10 @@ def state_batch_axis(state: Any) -> Any:
 
 
 class VMPOAgent:
-    def __init__(self, obs_dim: int, act_dim: int, net: VMPONetwork, settings: VMPOSettings,
+    def __init__(self, obs_dim: int, act_dim: int, net: VMPONetwork, settings: VMPOHyperparams,
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
-        tx = [optax.adam(settings.lr)]
-        if settings.max_grad_norm > 0:
-            tx.insert(0, optax.clip_by_global_norm(settings.max_grad_norm))
-        self.opt = optax.chain(*tx)
+        self.opt = optax.adam(settings.lr)
         self.state = self._init(seed)
         self._learn = jax.jit(self._learn_impl)
         self._step = jax.jit(self._step_impl)
@@ -88,7 +71,8 @@ class VMPOAgent:
         obs = jnp.zeros((1, 2, self.obs_dim))
         state0 = self.initial_core_state(1)
         params = self.net.init(key, obs, state0, jnp.zeros((1, 2), bool))
-        mult = init_multipliers()
+        s = self.settings
+        mult = init_multipliers(s.eta_init, s.alpha_mu_init, s.alpha_sigma_init)
         return VMPOState(
             params=params, target_params=params, multipliers=mult,
             popart=init_popart(self.net.num_tasks),
@@ -118,7 +102,8 @@ class VMPOAgent:
         mean = np.asarray(mean)
         if deterministic:
             return mean, core_state
-        assert rng is not None
+        if rng is None:
+            raise ValueError("stochastic act() needs a numpy Generator")
         return (mean + np.asarray(std) * rng.standard_normal(mean.shape)).astype(np.float32), core_state
 
     # ---- learning --------------------------------------------------------------------
@@ -158,7 +143,7 @@ class VMPOAgent:
             return vmpo_loss(
                 mult, mean[:, :n], std[:, :n], mean_old, std_old, actions, vn, target_norm,
                 eps_eta=s.eps_eta, eps_alpha_mu=s.eps_alpha_mu, eps_alpha_sigma=s.eps_alpha_sigma,
-                adv=adv,
+                top_fraction=s.top_fraction, adv=adv,
             )
 
         (loss, info), grads = jax.value_and_grad(loss_fn, argnums=(0, 1), has_aux=True)(
@@ -180,14 +165,7 @@ class VMPOAgent:
 
     # ---- checkpoint state ------------------------------------------------------------
     def state_leaves(self) -> list[np.ndarray]:
-        return [np.asarray(x) for x in jax.tree_util.tree_leaves(self.state)]
+        return state_to_leaves(self.state)
 
     def load_state_leaves(self, leaves: list[np.ndarray]) -> None:
-        template, treedef = jax.tree_util.tree_flatten(self.state)
-        if len(leaves) != len(template) or any(
-            a.shape != b.shape for a, b in zip(leaves, template, strict=True)
-        ):
-            raise ValueError("checkpoint does not match this V-MPO agent's structure")
-        self.state = jax.tree_util.tree_unflatten(
-            treedef, [jnp.asarray(x, dtype=t.dtype) for x, t in zip(leaves, template, strict=True)]
-        )
+        self.state = state_from_leaves(self.state, leaves)
