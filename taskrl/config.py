@@ -163,6 +163,9 @@ class VMPOConfig(RunConfig):
     """Squash the policy mean with tanh (App. C does, for Meta-World)."""
     eval_episodes: int = 2
     """Episodes of the deterministic (mean) policy per evaluation."""
+    concurrent_learner: bool = False
+    """Run the learner steps in a second thread while the sampler collects (one loop of lag:
+    batches are drawn before the new segments arrive). Deterministic either way."""
 
     def validate(self) -> VMPOConfig:
         super().validate()

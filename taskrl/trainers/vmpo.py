@@ -10,6 +10,7 @@ sampled / added at ``replay_ratio``.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import gymnasium as gym
@@ -99,7 +100,8 @@ class VMPOTrainer:
             treedef, [np.moveaxis(x, 0, a) for x, a in zip(arrays, axes, strict=True)])
 
     # ---- the loop ----------------------------------------------------------------------
-    def _collect_segment(self) -> tuple[dict[str, np.ndarray], list[float]]:
+    def _collect_segment(self, behaviour: Any) -> tuple[dict[str, np.ndarray], list[float]]:
+        """One segment per env acting with ``behaviour`` params (π_old) and the cached core state."""
         cfg = self.config
         n, N = cfg.segment_length, cfg.n_envs
         seg = {k: [] for k in ("obs", "actions", "rewards", "dones", "resets")}
@@ -107,7 +109,7 @@ class VMPOTrainer:
         finished: list[float] = []
         for _ in range(n):
             actions, self.core_state = self.agent.act(self.obs, self.core_state, self.reset_flags,
-                                                      self.rng)
+                                                      self.rng, params=behaviour)
             seg["obs"].append(self.obs.copy())
             seg["resets"].append(self.reset_flags.copy())
             seg["actions"].append(actions)
@@ -138,22 +140,50 @@ class VMPOTrainer:
         out.update({f"core/{i}": x for i, x in enumerate(start_state)})
         return out, finished
 
-    def train_loop(self) -> dict[str, float]:
+    def _draw_batches(self) -> list[tuple[dict[str, np.ndarray], Any]]:
+        """Learner batches due now (Algorithm 2, line 7), each with its core start state."""
         cfg = self.config
-        segment, finished = self._collect_segment()
-        self.replay.add(segment)
+        n_core = len(jax.tree_util.tree_leaves(self._axes))
+        batches = []
+        while len(self.replay) >= cfg.batch_size and self.replay.batches_due() > 0:
+            batch = self.replay.sample(self.rng)
+            core = self._state_from_numpy([batch.pop(f"core/{i}") for i in range(n_core)])
+            batches.append((batch, core))
+        return batches
+
+    def _learn(self, batches: list[tuple[dict[str, np.ndarray], Any]], infos: list) -> None:
+        for batch, core in batches:
+            infos.append(self.agent.learn(batch, core))
+
+    def train_loop(self) -> dict[str, float]:
+        """Collect one segment per env, store it, and take the learner steps that are due.
+
+        With ``concurrent_learner`` the learner steps run in a second thread while the
+        sampler collects (appendix A runs them in parallel too). To stay deterministic, the
+        batches are drawn before collection (so they never contain this loop's segments) and
+        the sampler acts with a snapshot of π_old taken at the start of the loop.
+        """
+        cfg = self.config
+        infos: list[dict[str, float]] = []
+        if cfg.concurrent_learner:
+            batches = self._draw_batches()
+            behaviour = self.agent.state.target_params
+            learner = threading.Thread(target=self._learn, args=(batches, infos))
+            learner.start()
+            segment, finished = self._collect_segment(behaviour)
+            learner.join()
+            self.replay.add(segment)
+        else:
+            segment, finished = self._collect_segment(self.agent.state.target_params)
+            self.replay.add(segment)
+            batches = self._draw_batches()
+            self._learn(batches, infos)
+        self.learner_steps += len(batches)
         self.env_steps += cfg.n_envs * cfg.segment_length
         self.loops += 1
         metrics: dict[str, float] = {}
         if finished:
             metrics["train_return"] = float(np.mean(finished))
-        infos = []
-        n_core = len(jax.tree_util.tree_leaves(self._axes))
-        while len(self.replay) >= cfg.batch_size and self.replay.batches_due() > 0:
-            batch = self.replay.sample(self.rng)
-            core_state = self._state_from_numpy([batch.pop(f"core/{i}") for i in range(n_core)])
-            infos.append(self.agent.learn(batch, core_state))
-            self.learner_steps += 1
         if infos:
             metrics.update({k: float(np.mean([i[k] for i in infos])) for k in infos[0]})
         metrics["learner_steps"] = float(self.learner_steps)

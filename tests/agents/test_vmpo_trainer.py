@@ -97,3 +97,17 @@ def test_vmpo_resume_matches_uninterrupted_run(tmp_path, env: str) -> None:
         return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in rows]
 
     assert strip(read_metrics(tmp_path / "part")) == strip(read_metrics(tmp_path / "full"))
+
+
+def test_concurrent_learner_is_deterministic_and_learns() -> None:
+    cfg = replace(TINY, concurrent_learner=True).validate()
+    a, b = VMPOTrainer(cfg), VMPOTrainer(cfg)
+    rows_a = [a.train_loop() for _ in range(30)]
+    rows_b = [b.train_loop() for _ in range(30)]
+    assert rows_a == rows_b
+    # One loop of lag: the batches of loop k are drawn before loop k's segments are added.
+    assert a.replay.sampled == a.learner_steps * cfg.batch_size
+    assert a.replay.added - a.replay.sampled / cfg.replay_ratio <= cfg.n_envs
+    for _ in range(220):
+        a.train_loop()
+    assert a.evaluate()["eval_return"] > 0.8

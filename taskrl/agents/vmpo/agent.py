@@ -92,12 +92,14 @@ class VMPOAgent:
 
     def act(self, obs: np.ndarray, core_state: Any, reset: np.ndarray,
             rng: np.random.Generator | None, deterministic: bool = False,
-            behaviour: bool = True) -> tuple[np.ndarray, Any]:
+            behaviour: bool = True, params: Any = None) -> tuple[np.ndarray, Any]:
         """Sample a ~ π_old(·|history) (``behaviour``) or the online mean; one step per env.
 
         ``obs: (N, obs_dim)``, ``reset: (N,)`` bool; returns actions ``(N, act_dim)`` and the
-        next core state (the cached memory: no recomputation of the segment)."""
-        params = self.state.target_params if behaviour else self.state.params
+        next core state (the cached memory: no recomputation of the segment). ``params``
+        overrides the choice (a snapshot, when a learner thread updates the state meanwhile)."""
+        if params is None:
+            params = self.state.target_params if behaviour else self.state.params
         mean, std, core_state = self._step(params, obs, core_state, reset)
         mean = np.asarray(mean)
         if deterministic:
