@@ -31,6 +31,7 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--root", default="runs/bench-vmpo_replay_ratio")
+    p.add_argument("--name", default="vmpo_replay_ratio", help="name of the result files")
     args = p.parse_args()
     root = Path(args.root)
     overrides = [f"total_steps={args.steps}", f"eval_every={args.steps // 6}",
@@ -43,7 +44,9 @@ def main() -> None:
     res: dict = {"env": "Ant-v5", "seeds": args.seeds, "env_steps": args.steps,
                  "wall_clock_s": round(time.time() - t0, 1), "date": time.strftime("%Y-%m-%d"),
                  "command": f"python benchmarks/vmpo_replay_ratio.py --steps {args.steps} "
-                            f"--seeds {args.seeds}", "ratios": {}}
+                            f"--seeds {args.seeds}"
+                            + ("" if args.name == "vmpo_replay_ratio" else f" --name {args.name}"),
+                 "ratios": {}}
     lines = [f"`{res['command']}` ({res['date']}), Ant-v5, eval = return of the policy mean.", "",
              "| replay ratio | seeds | final eval return (mean ± std) | best mean eval return |",
              "|---|---|---|---|"]
@@ -56,9 +59,9 @@ def main() -> None:
             "curve_steps": steps.tolist(), "curve_mean": mean.tolist(), "curve_std": std.tolist()}
         lines.append(f"| {r} | {len(group)} | {finals.mean():.1f} ± {finals.std():.1f} | {mean.max():.1f} |")
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "vmpo_replay_ratio.json").write_text(json.dumps(res, indent=2))
-    (RESULTS / "vmpo_replay_ratio.md").write_text("\n".join(lines) + "\n")
-    write_report([root], RESULTS / "vmpo_replay_ratio")
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(res, indent=2))
+    (RESULTS / f"{args.name}.md").write_text("\n".join(lines) + "\n")
+    write_report([root], RESULTS / args.name)
     print("\n".join(lines))
 
 
