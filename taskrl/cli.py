@@ -68,7 +68,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     path = run.run_dir / "eval" / "final.json"
     path.write_text(json.dumps(out, indent=2))
     print(f"eval return {out['eval_return']:.3f} ± {out['eval_return_std']:.3f} over "
-          f"{len(returns)} fixed eval tasks at {out['env_steps']} env steps -> {path}")
+          f"{len(returns)} evaluation episodes at {out['env_steps']} env steps -> {path}")
     return 0
 
 
