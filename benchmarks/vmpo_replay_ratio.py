@@ -25,6 +25,16 @@ RESULTS = Path(__file__).parent / "results"
 RATIOS = (1, 2, 4)
 
 
+def train_return_by_sixth(run_dirs: list[Path]) -> list[float]:
+    """Mean training-episode return in each sixth of training, averaged over runs."""
+    per_run = []
+    for d in run_dirs:
+        rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        tr = np.array([r["train_return"] for r in rows if "train_return" in r])
+        per_run.append([float(c.mean()) for c in np.array_split(tr, 6)])
+    return np.mean(per_run, axis=0).tolist()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--steps", type=int, default=150_000)
@@ -37,27 +47,35 @@ def main() -> None:
     overrides = [f"total_steps={args.steps}", f"eval_every={args.steps // 6}",
                  f"checkpoint_every={args.steps // 3}"]
     t0 = time.time()
-    run_queue([train_command(f"vmpo-ant-replay{r}", s, overrides, root / f"replay{r}" / f"seed{s}")
-               for s in range(args.seeds) for r in RATIOS
-               if not (root / f"replay{r}" / f"seed{s}" / "checkpoints").exists()], args.jobs)
+    todo = [train_command(f"vmpo-ant-replay{r}", s, overrides, root / f"replay{r}" / f"seed{s}")
+            for s in range(args.seeds) for r in RATIOS
+            if not (root / f"replay{r}" / f"seed{s}" / "checkpoints").exists()]
+    run_queue(todo, args.jobs)
     curves = load_curves(find_run_dirs([root]))
     res: dict = {"env": "Ant-v5", "seeds": args.seeds, "env_steps": args.steps,
-                 "wall_clock_s": round(time.time() - t0, 1), "date": time.strftime("%Y-%m-%d"),
+                 "runs_trained_by_this_invocation": len(todo),
+                 "wall_clock_s_of_this_invocation": round(time.time() - t0, 1), "date": time.strftime("%Y-%m-%d"),
                  "command": f"python benchmarks/vmpo_replay_ratio.py --steps {args.steps} "
                             f"--seeds {args.seeds}"
                             + ("" if args.name == "vmpo_replay_ratio" else f" --name {args.name}"),
                  "ratios": {}}
     lines = [f"`{res['command']}` ({res['date']}), Ant-v5, eval = return of the policy mean.", "",
-             "| replay ratio | seeds | final eval return (mean ± std) | best mean eval return |",
-             "|---|---|---|---|"]
+             ("| replay ratio | seeds | learner steps | final eval return (mean ± std) | "
+             "best mean eval return | train return by sixth of training |"),
+             "|---|---|---|---|---|---|"]
     for r in RATIOS:
         group = [c for c in curves if c.label == f"vmpo-ant-replay{r}"]
         steps, mean, std = aggregate(group)
         finals = np.array([c.returns[-1] for c in group])
+        sixths = train_return_by_sixth([c.run_dir for c in group])
+        last = json.loads((group[0].run_dir / "metrics.jsonl").read_text().splitlines()[-1])
         res["ratios"][str(r)] = {
+            "learner_steps": int(last["learner_steps"]), "train_return_by_sixth": sixths,
             "final_eval_return_mean": float(finals.mean()), "final_eval_return_std": float(finals.std()),
             "curve_steps": steps.tolist(), "curve_mean": mean.tolist(), "curve_std": std.tolist()}
-        lines.append(f"| {r} | {len(group)} | {finals.mean():.1f} ± {finals.std():.1f} | {mean.max():.1f} |")
+        lines.append(f"| {r} | {len(group)} | {int(last['learner_steps'])} | {finals.mean():.1f} ± "
+                     f"{finals.std():.1f} | {mean.max():.1f} | "
+                     f"{' → '.join(f'{x:.0f}' for x in sixths)} |")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(res, indent=2))
     (RESULTS / f"{args.name}.md").write_text("\n".join(lines) + "\n")
