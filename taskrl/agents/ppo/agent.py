@@ -1,0 +1,252 @@
+"""Flat PPO agent (the baseline of thesis 001 §2.5; settings from ORIGINALS.md "HiPPO").
+
+``update(rollout)`` is one jitted call: GAE (λ = 1 by default) on the whole rollout, advantage
+centring over the batch, then ``n_epochs`` × ``n_minibatches`` Adam steps on
+−L^CLIP + c_V · value loss − c_H · entropy, as a ``lax.scan`` over epochs (each drawing a fresh
+permutation with ``jax.random`` from the state's key) of a ``lax.scan`` over minibatches;
+finally the observation normaliser absorbs the rollout's observations (after the epochs, so
+the ratios start at exactly 1: the rollout was collected with the old statistics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from taskrl.agents.ppo.losses import (
+    clipped_surrogate_loss,
+    entropy_bonus,
+    gae,
+    gaussian_entropy,
+    gaussian_log_prob,
+    normalize_advantages,
+    value_loss,
+)
+from taskrl.agents.ppo.networks import GaussianPolicy, ValueNet
+from taskrl.agents.state import state_from_leaves, state_to_leaves
+
+
+@dataclass(frozen=True)
+class PPOHyperparams:
+    """PPO settings; defaults from ORIGINALS.md "HiPPO" (Ant Gather) where given."""
+
+    policy_hidden: tuple[int, ...] = (256, 64)
+    """Hidden widths of the Gaussian policy MLP, tanh (ORIGINALS.md: flat PPO policy)."""
+    value_hidden: tuple[int, ...] = (32, 32)
+    """Hidden widths of the value MLP, tanh (ORIGINALS.md gives (32, 32) for HiPPO's baseline)."""
+    gamma: float = 0.999
+    """Discount γ (ORIGINALS.md, Ant Gather)."""
+    gae_lambda: float = 1.0
+    """GAE λ (ORIGINALS.md: λ = 1)."""
+    clip_eps: float = 0.1
+    """Clip range ε of L^CLIP (ORIGINALS.md)."""
+    lr: float = 3e-3
+    """Adam learning rate for policy and value (ORIGINALS.md)."""
+    n_epochs: int = 10
+    """Passes over each rollout (ORIGINALS.md)."""
+    n_minibatches: int = 4
+    """Minibatches per epoch (not in ORIGINALS.md); a remainder of the shuffled batch that
+    does not fill a minibatch is left out of that epoch."""
+    value_coef: float = 0.5
+    """Weight c_V of the value loss in the joint loss (not in ORIGINALS.md)."""
+    entropy_coef: float = 0.0
+    """Weight c_H of the entropy bonus (not in ORIGINALS.md; rllab's PPO has none)."""
+    value_clip: float | None = None
+    """Clip range of the clipped value loss; ``None`` = plain squared error."""
+    scale_advantages: bool = False
+    """Also divide the centred advantages by their std (ORIGINALS.md: centred only)."""
+    max_grad_norm: float | None = None
+    """Global gradient-norm clip; ``None`` = no clipping."""
+    init_log_std: float = 0.0
+    """Initial policy log-std (0 ⇒ std 1, ORIGINALS.md)."""
+    normalize_obs: bool = True
+    """Feed observations standardised by the running normaliser to both networks."""
+    obs_clip: float = 10.0
+    """Standardised observations are clipped to ±``obs_clip``."""
+
+
+# ---- running observation normaliser ---------------------------------------------------
+class ObsNormState(NamedTuple):
+    """Running mean / (population) variance of observations over ``count`` samples."""
+
+    mean: jax.Array
+    var: jax.Array
+    count: jax.Array
+
+
+def init_obs_norm(obs_dim: int) -> ObsNormState:
+    return ObsNormState(jnp.zeros(obs_dim), jnp.ones(obs_dim), jnp.zeros(()))
+
+
+def update_obs_norm(norm: ObsNormState, obs: jax.Array) -> ObsNormState:
+    """Merge the statistics of ``obs (B, d)`` (any leading axes) into ``norm`` (Chan et al.'s
+    parallel update); from an empty state this is exactly the batch mean / variance."""
+    x = jnp.reshape(obs, (-1, obs.shape[-1])).astype(jnp.float32)
+    n = jnp.asarray(x.shape[0], jnp.float32)
+    b_mean, b_var = jnp.mean(x, axis=0), jnp.var(x, axis=0)
+    total = norm.count + n
+    delta = b_mean - norm.mean
+    mean = norm.mean + delta * n / total
+    m2 = norm.var * norm.count + b_var * n + delta**2 * norm.count * n / total
+    return ObsNormState(mean, m2 / total, total)
+
+
+def apply_obs_norm(norm: ObsNormState, obs: jax.Array, clip: float) -> jax.Array:
+    """clip((o − mean) / sqrt(var + 1e-8), ±clip)."""
+    return jnp.clip((obs - norm.mean) / jnp.sqrt(norm.var + 1e-8), -clip, clip)
+
+
+class PPOState(NamedTuple):
+    policy: Any
+    value: Any
+    opt_state: Any
+    obs_norm: ObsNormState
+    key: jax.Array
+    updates: jax.Array
+
+
+class PPOAgent:
+    """``act`` / ``act_deterministic``, ``update(rollout)`` and a checkpointable ``state``.
+
+    A rollout is a dict of time-major arrays from N envs over T steps: ``obs (T, N, d)`` (raw
+    observations), ``actions (T, N, a)``, ``log_probs``, ``values``, ``rewards``, ``dones``
+    (all ``(T, N)``; ``log_probs``/``values`` as returned by :meth:`act`; ``dones`` 1 when the
+    episode ended after that step) and ``last_obs (N, d)``, the observation after the last
+    step (its value bootstraps unfinished episodes).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hp: PPOHyperparams, seed: int) -> None:
+        self.obs_dim, self.act_dim, self.hp = obs_dim, act_dim, hp
+        self.policy = GaussianPolicy(hp.policy_hidden, act_dim, hp.init_log_std)
+        self.value_net = ValueNet(hp.value_hidden)
+        opt = optax.adam(hp.lr)
+        if hp.max_grad_norm is not None:
+            opt = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), opt)
+        self.opt = opt
+        self.state = self._init_state(seed)
+        self._forward = jax.jit(self._forward_impl)
+        self._update = jax.jit(self._update_impl)
+
+    # ---- state ------------------------------------------------------------------------
+    def _init_state(self, seed: int) -> PPOState:
+        key = jax.random.PRNGKey(seed)
+        key, k_pi, k_v = jax.random.split(key, 3)
+        o = jnp.zeros((1, self.obs_dim))
+        policy, value = self.policy.init(k_pi, o), self.value_net.init(k_v, o)
+        return PPOState(
+            policy=policy, value=value, opt_state=self.opt.init((policy, value)),
+            obs_norm=init_obs_norm(self.obs_dim), key=key, updates=jnp.zeros((), jnp.int32),
+        )
+
+    def state_leaves(self) -> list[np.ndarray]:
+        """The agent state as a flat list of arrays (for checkpoints; no pickle)."""
+        return state_to_leaves(self.state)
+
+    def load_state_leaves(self, leaves: list[np.ndarray]) -> None:
+        self.state = state_from_leaves(self.state, leaves)
+
+    # ---- acting -----------------------------------------------------------------------
+    def _norm(self, norm: ObsNormState, obs: jax.Array) -> jax.Array:
+        return apply_obs_norm(norm, obs, self.hp.obs_clip) if self.hp.normalize_obs else obs
+
+    def _forward_impl(self, state: PPOState, obs: jax.Array):
+        x = self._norm(state.obs_norm, obs)
+        mean, log_std = self.policy.apply(state.policy, x)
+        return mean, log_std, self.value_net.apply(state.value, x)
+
+    def act(
+        self, obs: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """a ~ π(·|s) for ``obs (N, obs_dim)``: returns ``actions (N, act_dim)``,
+        ``log_probs (N,)`` = log π(a|s) and ``values (N,)`` = V(s) (all float32)."""
+        mean, log_std, values = (np.asarray(x) for x in self._forward(self.state, obs))
+        eps = rng.standard_normal(mean.shape)
+        actions = (mean + np.exp(log_std) * eps).astype(np.float32)
+        log_probs = np.sum(-0.5 * eps**2 - log_std - 0.5 * np.log(2 * np.pi), axis=-1)
+        return actions, log_probs.astype(np.float32), values.astype(np.float32)
+
+    def act_deterministic(self, obs: np.ndarray) -> np.ndarray:
+        """The policy mean μ(s), ``(N, act_dim)``."""
+        return np.asarray(self._forward(self.state, obs)[0])
+
+    def value(self, obs: np.ndarray) -> np.ndarray:
+        """V(s), ``(N,)``."""
+        return np.asarray(self._forward(self.state, obs)[2])
+
+    # ---- learning ---------------------------------------------------------------------
+    def update(self, rollout: dict[str, np.ndarray]) -> dict[str, float]:
+        """All ``n_epochs`` × ``n_minibatches`` PPO steps on ``rollout`` in one jitted call;
+        returns metrics averaged over the steps (plus rollout statistics)."""
+        self.state, metrics = self._update(self.state, rollout)
+        return {k: float(v) for k, v in metrics.items()}
+
+    def _update_impl(self, state: PPOState, rollout: dict[str, jax.Array]):
+        hp = self.hp
+        obs = rollout["obs"]
+        last_obs = self._norm(state.obs_norm, rollout["last_obs"])
+        last_value = self.value_net.apply(state.value, last_obs)
+        adv, targets = gae(
+            rollout["rewards"], rollout["values"], rollout["dones"], last_value,
+            hp.gamma, hp.gae_lambda,
+        )
+        batch_size = adv.size
+        flat = {
+            "obs": self._norm(state.obs_norm, obs.reshape(batch_size, -1)),
+            "actions": rollout["actions"].reshape(batch_size, -1),
+            "log_probs": rollout["log_probs"].reshape(batch_size),
+            "values": rollout["values"].reshape(batch_size),
+            "targets": targets.reshape(batch_size),
+            "adv": normalize_advantages(adv.reshape(batch_size), hp.scale_advantages),
+        }
+        n_mb = hp.n_minibatches
+        mb = batch_size // n_mb
+        if mb == 0:
+            raise ValueError(f"rollout of {batch_size} steps < n_minibatches = {n_mb}")
+
+        def loss_fn(params, batch):
+            policy, value = params
+            mean, log_std = self.policy.apply(policy, batch["obs"])
+            logp = gaussian_log_prob(mean, log_std, batch["actions"])
+            pi_loss, info = clipped_surrogate_loss(
+                logp, batch["log_probs"], batch["adv"], hp.clip_eps
+            )
+            v = self.value_net.apply(value, batch["obs"])
+            v_loss = value_loss(v, batch["values"], batch["targets"], hp.value_clip)
+            ent_loss = entropy_bonus(log_std, hp.entropy_coef)
+            loss = pi_loss + hp.value_coef * v_loss + ent_loss
+            info = {**info, "policy_loss": pi_loss, "value_loss": v_loss,
+                    "entropy": jnp.mean(gaussian_entropy(log_std)), "loss": loss}
+            return loss, info
+
+        def minibatch_step(carry, batch):
+            params, opt_state = carry
+            (_, info), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch)
+            updates, opt_state = self.opt.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), info
+
+        def epoch(carry, key):
+            perm = jax.random.permutation(key, batch_size)[: n_mb * mb].reshape(n_mb, mb)
+            batches = jax.tree_util.tree_map(lambda x: x[perm], flat)
+            return jax.lax.scan(minibatch_step, carry, batches)
+
+        key, k_epochs = jax.random.split(state.key)
+        (params, opt_state), info = jax.lax.scan(
+            epoch, ((state.policy, state.value), state.opt_state),
+            jax.random.split(k_epochs, hp.n_epochs),
+        )
+        metrics = jax.tree_util.tree_map(jnp.mean, info)
+        metrics.update({
+            "adv_mean_raw": jnp.mean(adv), "target_mean": jnp.mean(targets),
+            "std_mean": jnp.mean(jnp.exp(params[0]["params"]["log_std"])),
+        })
+        new_state = PPOState(
+            policy=params[0], value=params[1], opt_state=opt_state,
+            obs_norm=update_obs_norm(state.obs_norm, obs), key=key,
+            updates=state.updates + hp.n_epochs * n_mb,
+        )
+        return new_state, metrics
