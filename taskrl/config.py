@@ -180,7 +180,52 @@ class VMPOConfig(RunConfig):
         return self
 
 
-CONFIG_TYPES: dict[str, type[RunConfig]] = {"gh_sac": GHConfig, "vmpo": VMPOConfig}
+@dataclass(frozen=True)
+class PPOConfig(RunConfig):
+    """Flat PPO, optionally with action repeat (thesis 001 §2.6 baselines; ORIGINALS "HiPPO")."""
+
+    algo: str = "ppo"
+    env: str = "SnakeGather"
+    """Env name (see ``taskrl.tasks.registry``), e.g. ``SnakeGather:max_episode_steps=500``."""
+    n_envs: int = 8
+    """Environments stepped together in one process (one batched action selection per step)."""
+    rollout_length: int = 256
+    """T: steps per env per iteration (batch = n_envs × rollout_length)."""
+    action_repeat: int = 1
+    """Repeat each action this many env steps, summing rewards (1 = plain PPO)."""
+    policy_hidden: tuple[int, ...] = (256, 64)
+    """Policy MLP widths (tanh); ORIGINALS: flat PPO (256, 64)."""
+    value_hidden: tuple[int, ...] = (32, 32)
+    """Value MLP widths (tanh)."""
+    gamma: float = 0.999
+    """Discount (ORIGINALS, Ant Gather)."""
+    gae_lambda: float = 1.0
+    """GAE λ (ORIGINALS: 1)."""
+    clip_eps: float = 0.1
+    """PPO clip range (ORIGINALS: 0.1)."""
+    lr: float = 3e-3
+    """Adam learning rate (ORIGINALS: 3e-3)."""
+    n_epochs: int = 10
+    """Epochs over each batch (ORIGINALS: 10)."""
+    n_minibatches: int = 4
+    """Minibatches per epoch."""
+    eval_episodes: int = 2
+    """Episodes of the deterministic (mean) policy per evaluation."""
+
+    def validate(self) -> PPOConfig:
+        super().validate()
+        self._check_positive("n_envs", "rollout_length", "action_repeat", "n_epochs",
+                             "n_minibatches", "eval_episodes")
+        if self.lr <= 0 or not 0.0 < self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
+            raise TaskRLError("need lr > 0, gamma in (0, 1] and gae_lambda in [0, 1]")
+        if self.n_envs * self.rollout_length < self.n_minibatches:
+            raise TaskRLError("n_envs * rollout_length must be >= n_minibatches")
+        return self
+
+
+CONFIG_TYPES: dict[str, type[RunConfig]] = {
+    "gh_sac": GHConfig, "vmpo": VMPOConfig, "ppo": PPOConfig,
+}
 
 
 def _parse_value(name: str, raw: str, hint: Any) -> Any:

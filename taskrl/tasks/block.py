@@ -162,6 +162,16 @@ class _BlockMixin:
         self.wall_heights = h.copy()
         self._apply_heights()
 
+    def get_extra_state(self) -> dict[str, Any]:
+        """Wall heights, walls already cleared and the step counter (mid-episode checkpoints)."""
+        return {"heights": self.wall_heights.tolist(), "cleared": self._cleared.tolist(),
+                "t": self._t}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self.set_wall_heights(state["heights"])
+        self._cleared = np.asarray(state["cleared"], dtype=bool)
+        self._t = int(state["t"])
+
     def _apply_heights(self) -> None:
         half = self.wall_height_range[1] / 2.0  # box half-height (fixed size)
         self.model.geom_pos[self._wall_geom_ids, 2] = self.wall_heights - half

@@ -317,6 +317,16 @@ class GatherEnv(MujocoEnv):
         kw = {"n_bins": self.n_bins, "sensor_range": self.sensor_range, "span": self.sensor_span}
         return lidar(xy, yaw, self.apples, **kw), lidar(xy, yaw, self.bombs, **kw)
 
+    def get_extra_state(self) -> dict:
+        """Objects left and the step counter (for mid-episode checkpoints)."""
+        return {"apples": self.apples.tolist(), "bombs": self.bombs.tolist(),
+                "elapsed_steps": self._elapsed_steps}
+
+    def set_extra_state(self, state: dict) -> None:
+        self.apples = np.asarray(state["apples"], np.float64).reshape(-1, 2)
+        self.bombs = np.asarray(state["bombs"], np.float64).reshape(-1, 2)
+        self._elapsed_steps = int(state["elapsed_steps"])
+
     def _get_obs(self) -> np.ndarray:
         apple, bomb = self.readings()
         return np.concatenate([self._robot_obs(), apple, bomb])

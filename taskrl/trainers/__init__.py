@@ -18,7 +18,11 @@ def make_trainer(config: Any) -> Trainer:
         from taskrl.trainers.vmpo import VMPOTrainer
 
         return VMPOTrainer(config)
-    raise TaskRLError(f"unknown algo {config.algo!r}; valid: gh_sac, vmpo")
+    if config.algo == "ppo":
+        from taskrl.trainers.ppo import PPOTrainer
+
+        return PPOTrainer(config)
+    raise TaskRLError(f"unknown algo {config.algo!r}; valid: gh_sac, vmpo, ppo")
 
 
 __all__ = ["Trainer", "make_trainer"]

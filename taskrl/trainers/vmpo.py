@@ -24,17 +24,7 @@ from taskrl.config import VMPOConfig
 from taskrl.data.segment_replay import SegmentReplay
 from taskrl.errors import TaskRLError
 from taskrl.rollout.env_state import get_env_state, set_env_state
-
-
-def make_vmpo_env(name: str) -> gym.Env:
-    if name == "CueRecall" or name.startswith("CueRecall:"):
-        from taskrl.tasks.memory import CueRecall
-
-        return CueRecall(int(name.split(":")[1])) if ":" in name else CueRecall()
-    try:
-        return gym.make(name)
-    except Exception as exc:  # gymnasium raises several types for unknown / broken ids
-        raise TaskRLError(f"cannot make env {name!r}: {exc}") from exc
+from taskrl.tasks.registry import make_env
 
 
 def _core_kwargs(cfg: VMPOConfig) -> tuple[tuple[str, Any], ...]:
@@ -49,8 +39,8 @@ def _core_kwargs(cfg: VMPOConfig) -> tuple[tuple[str, Any], ...]:
 class VMPOTrainer:
     def __init__(self, config: VMPOConfig) -> None:
         self.config = cfg = config
-        self.envs = [make_vmpo_env(cfg.env) for _ in range(cfg.n_envs)]
-        self.eval_env = make_vmpo_env(cfg.env)
+        self.envs = [make_env(cfg.env) for _ in range(cfg.n_envs)]
+        self.eval_env = make_env(cfg.env)
         space = self.envs[0].action_space
         if not isinstance(space, gym.spaces.Box):
             raise TaskRLError(f"V-MPO here needs a continuous (Box) action space, {cfg.env} has {space}")

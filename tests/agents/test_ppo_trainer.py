@@ -1,0 +1,51 @@
+"""PPO trainer: every baseline preset runs end to end; resume mid-episode equals a full run."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from taskrl.presets import PRESETS, get_preset
+from taskrl.run import Run, read_metrics
+
+QUICK = [n for n in PRESETS if n.startswith("ppo") and n.endswith("-quick")]
+
+
+def _tiny(name: str, **kw):
+    cfg = get_preset(name)
+    env = cfg.env.split(":")[0] + (":max_episode_steps=30" if "Gather" in cfg.env else ":horizon=30")
+    return replace(cfg, env=env, n_envs=2, rollout_length=16, n_epochs=2, n_minibatches=2,
+                   total_steps=64 * cfg.action_repeat, eval_every=32 * cfg.action_repeat,
+                   checkpoint_every=32 * cfg.action_repeat, eval_episodes=1, **kw).validate()
+
+
+def test_all_quick_baselines_exist() -> None:
+    for key in ("snakegather", "antgather", "hopperblock", "halfcheetahblock"):
+        assert {f"ppo-{key}-quick", f"ppo-repeat-{key}-quick", f"ppo-{key}"} <= set(PRESETS)
+    assert get_preset("ppo-antgather").n_envs * get_preset("ppo-antgather").rollout_length == 100_000
+
+
+@pytest.mark.parametrize("name", QUICK)
+def test_quick_preset_runs_end_to_end(tmp_path, name: str) -> None:
+    cfg = _tiny(name)
+    result = Run.create(cfg, tmp_path / "r").train(progress=False)
+    rows = read_metrics(result.run_dir)
+    assert rows[-1]["env_steps"] == cfg.total_steps
+    assert np.isfinite(result.final_eval_return)
+
+
+@pytest.mark.parametrize("name", ["ppo-snakegather-quick", "ppo-hopperblock-quick"])
+def test_resume_mid_episode_matches_uninterrupted_run(tmp_path, name: str) -> None:
+    cfg = _tiny(name)
+    Run.create(cfg, tmp_path / "full").train(progress=False)
+    Run.create(replace(cfg, total_steps=cfg.checkpoint_every), tmp_path / "part").train(
+        progress=False)
+    (tmp_path / "part" / "config.yaml").write_text((tmp_path / "full" / "config.yaml").read_text())
+    Run.resume(tmp_path / "part").train(progress=False)
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in rows]
+
+    assert strip(read_metrics(tmp_path / "part")) == strip(read_metrics(tmp_path / "full"))
