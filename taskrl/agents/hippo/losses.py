@@ -77,10 +77,11 @@ def _hier_loss(
     log_prob_h = jnp.where(mask > 0, manager_log_prob, sg(old_manager_log_prob))
     man_sum, _ = surrogate(log_prob_h, old_manager_log_prob, manager_adv * mask, clip_eps)
     manager_loss = man_sum * (batch / n_dec)
-    ratio_h = jnp.exp(log_prob_h - sg(old_manager_log_prob))
+    log_ratio_h = sg(log_prob_h - old_manager_log_prob)
+    ratio_h = jnp.exp(log_ratio_h)
     manager_info = {
         "manager_clip_fraction": jnp.sum(mask * (jnp.abs(ratio_h - 1.0) > clip_eps)) / n_dec,
-        "manager_approx_kl": jnp.sum(mask * (ratio_h - 1.0 - jnp.log(ratio_h))) / n_dec,
+        "manager_approx_kl": jnp.sum(mask * (ratio_h - 1.0 - log_ratio_h)) / n_dec,
         "n_decisions": jnp.sum(mask),
     }
 
@@ -107,7 +108,10 @@ def hippo_loss(
     the rollout, ``manager_log_prob`` = log π_h(z_t|s_t) (only read where ``decision``),
     ``decision`` bool/0-1; ``values`` = b(s_t, z_t) with ``old_values`` / ``targets`` for the
     (optionally clipped) value loss, left out when ``values`` is None. Returns
-    ``(loss, info)``."""
+    ``(loss, info)``; ``info["manager_loss"]`` is the manager's mean over decision steps
+    *before* the ÷ p̄, ``info["skill_loss"]`` the skill term, ``info["value_loss"]`` the
+    baseline's ½ MSE (unweighted), plus clip fractions / approximate KLs of both levels and
+    ``n_decisions``."""
     return _hier_loss(
         clipped_surrogate_loss, skill_log_prob, old_skill_log_prob, skill_adv,
         manager_log_prob, old_manager_log_prob, manager_adv, decision, mean_period, clip_eps,
