@@ -16,6 +16,7 @@ from taskrl.agents.ppo.agent import PPOAgent, PPOHyperparams
 from taskrl.config import PPOConfig
 from taskrl.errors import TaskRLError
 from taskrl.rollout.env_state import get_env_state, set_env_state
+from taskrl.rollout.vector import step_envs
 from taskrl.tasks.registry import make_env
 
 
@@ -68,18 +69,9 @@ class PPOTrainer:
         finished: list[float] = []
         for _ in range(T):
             actions, log_probs, values = self.agent.act(self.obs, self.rng)
-            rewards, dones = np.zeros(N, np.float32), np.zeros(N, np.float32)
-            next_obs = np.empty_like(self.obs)
-            for i, env in enumerate(self.envs):
-                o, r, term, trunc, _ = env.step(np.clip(actions[i], self.act_low, self.act_high))
-                rewards[i] = r
-                self.ep_returns[i] += r
-                if term or trunc:  # a time limit counts as an end (as rllab did)
-                    dones[i] = 1.0
-                    finished.append(float(self.ep_returns[i]))
-                    self.ep_returns[i] = 0.0
-                    o, _ = env.reset()
-                next_obs[i] = o
+            # A time limit counts as an episode end (as rllab did).
+            next_obs, rewards, dones = step_envs(self.envs, actions, self.act_low, self.act_high,
+                                                 self.ep_returns, finished)
             for k, v in zip(keys, (self.obs, actions, log_probs, values, rewards, dones),
                             strict=True):
                 buf[k].append(v)

@@ -24,6 +24,7 @@ from taskrl.config import VMPOConfig
 from taskrl.data.segment_replay import SegmentReplay
 from taskrl.errors import TaskRLError
 from taskrl.rollout.env_state import get_env_state, set_env_state
+from taskrl.rollout.vector import step_envs
 from taskrl.tasks.registry import make_env
 
 
@@ -103,18 +104,8 @@ class VMPOTrainer:
             seg["obs"].append(self.obs.copy())
             seg["resets"].append(self.reset_flags.copy())
             seg["actions"].append(actions)
-            rewards, dones = np.zeros(N, np.float32), np.zeros(N, np.float32)
-            next_obs = np.empty_like(self.obs)
-            for i, env in enumerate(self.envs):
-                o, r, term, trunc, _ = env.step(np.clip(actions[i], self.act_low, self.act_high))
-                rewards[i] = r
-                self.ep_returns[i] += r
-                if term or trunc:
-                    dones[i] = 1.0
-                    finished.append(float(self.ep_returns[i]))
-                    self.ep_returns[i] = 0.0
-                    o, _ = env.reset()
-                next_obs[i] = o
+            next_obs, rewards, dones = step_envs(self.envs, actions, self.act_low, self.act_high,
+                                                 self.ep_returns, finished)
             self.reset_flags = dones.astype(bool)
             self.obs = next_obs
             seg["rewards"].append(rewards)
