@@ -100,6 +100,26 @@ class _BlockMixin:
     data: Any
     np_random: np.random.Generator
 
+    _base_env: Any
+    _base_xml: str
+
+    def _build(
+        self, horizon: int, n_walls: int, wall_spacing: float, wall_length: float,
+        wall_width: float, wall_height_range: tuple[float, float], kwargs: dict[str, Any],
+    ) -> None:
+        """The shared constructor: walls, XML with the walls, gymnasium's env, pickling."""
+        self._init_walls(n_walls, wall_spacing, wall_length, wall_width, wall_height_range, horizon)
+        path = self._make_xml_file(self._base_xml)
+        try:
+            self._base_env.__init__(self, xml_file=path, **kwargs)
+        finally:
+            os.unlink(path)
+        utils.EzPickle.__init__(
+            self, horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
+            **kwargs,
+        )
+        self._finish_init(self._base_env._get_obs(self).size)
+
     def _init_walls(
         self,
         n_walls: int,
@@ -216,7 +236,8 @@ class _BlockMixin:
 
     # ---- gymnasium API -----------------------------------------------------------------
     def _robot_obs(self) -> np.ndarray:
-        raise NotImplementedError
+        """The robot's own gymnasium observation (first in this env's observation)."""
+        return self._base_env._get_obs(self)
 
     def _get_obs(self) -> np.ndarray:
         return np.concatenate([self._robot_obs(), self.wall_obs()])
@@ -261,6 +282,9 @@ class HopperBlock(_BlockMixin, HopperEnv):
     ``render_mode``); its dense reward terms are not used.
     """
 
+    _base_env = HopperEnv
+    _base_xml = "hopper.xml"
+
     def __init__(
         self,
         horizon: int = 1000,
@@ -271,26 +295,8 @@ class HopperBlock(_BlockMixin, HopperEnv):
         wall_height_range: tuple[float, float] = (0.1, 0.4),
         **kwargs: Any,
     ) -> None:
-        self._init_walls(n_walls, wall_spacing, wall_length, wall_width, wall_height_range, horizon)
-        path = self._make_xml_file("hopper.xml")
-        try:
-            HopperEnv.__init__(self, xml_file=path, **kwargs)
-        finally:
-            os.unlink(path)
-        utils.EzPickle.__init__(
-            self,
-            horizon,
-            n_walls,
-            wall_spacing,
-            wall_length,
-            wall_width,
-            wall_height_range,
-            **kwargs,
-        )
-        self._finish_init(HopperEnv._get_obs(self).size)
-
-    def _robot_obs(self) -> np.ndarray:
-        return HopperEnv._get_obs(self)
+        self._build(horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
+                    kwargs)
 
     def _terminated(self) -> bool:
         return (not self.is_healthy) and self._terminate_when_unhealthy
@@ -302,6 +308,9 @@ class HalfCheetahBlock(_BlockMixin, HalfCheetahEnv):
     ``kwargs`` go to gymnasium's ``HalfCheetahEnv``; its dense reward terms are not used.
     """
 
+    _base_env = HalfCheetahEnv
+    _base_xml = "half_cheetah.xml"
+
     def __init__(
         self,
         horizon: int = 1000,
@@ -312,26 +321,8 @@ class HalfCheetahBlock(_BlockMixin, HalfCheetahEnv):
         wall_height_range: tuple[float, float] = (0.1, 0.4),
         **kwargs: Any,
     ) -> None:
-        self._init_walls(n_walls, wall_spacing, wall_length, wall_width, wall_height_range, horizon)
-        path = self._make_xml_file("half_cheetah.xml")
-        try:
-            HalfCheetahEnv.__init__(self, xml_file=path, **kwargs)
-        finally:
-            os.unlink(path)
-        utils.EzPickle.__init__(
-            self,
-            horizon,
-            n_walls,
-            wall_spacing,
-            wall_length,
-            wall_width,
-            wall_height_range,
-            **kwargs,
-        )
-        self._finish_init(HalfCheetahEnv._get_obs(self).size)
-
-    def _robot_obs(self) -> np.ndarray:
-        return HalfCheetahEnv._get_obs(self)
+        self._build(horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
+                    kwargs)
 
 
 __all__ = ["WALL_OBS_DIM", "HalfCheetahBlock", "HopperBlock"]
