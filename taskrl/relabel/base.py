@@ -8,7 +8,7 @@ from typing import Protocol
 
 import numpy as np
 
-from taskrl.data.trajectory import Trajectory, TrajectoryCache
+from taskrl.data.trajectory import Trajectory, TrajectoryCache, discounted_returns
 from taskrl.tasks.base import TaskFamily
 
 ValueFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -46,9 +46,10 @@ def candidate_tasks(traj: Trajectory, ctx: RelabelContext, k: int) -> np.ndarray
 
 def trajectory_returns(traj: Trajectory, tasks: np.ndarray, ctx: RelabelContext) -> np.ndarray:
     """R(τ|v) = Σ_t γ^t r(s_t, a_t, v) for each ``v`` in ``tasks (K, d)`` → ``(K,)``."""
-    r = ctx.family.reward(traj.obs[None], traj.actions[None], traj.next_obs[None], tasks[:, None])
-    disc = ctx.gamma ** np.arange(len(traj), dtype=np.float32)
-    return np.asarray(r, np.float32) @ disc
+    mask = np.ones((1, len(traj)), np.float32)
+    returns = discounted_returns(ctx.family, traj.obs[None], traj.actions[None],
+                                 traj.next_obs[None], mask, tasks, ctx.gamma)
+    return np.asarray(returns, np.float32)[:, 0]
 
 
 def advantages(
