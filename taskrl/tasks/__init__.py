@@ -43,6 +43,10 @@ for _name in ("SnakeGather", "AntGather"):
 for _name in ("HopperBlock", "HalfCheetahBlock"):
     TASK_FAMILIES.register(_name, LazyFactory("taskrl.tasks.block", _name),
                            description=f"{_name[:-5]} with walls to jump (thesis 001 §2.6)")
+TASK_FAMILIES.register(
+    "HalfCheetahMultiObjective",
+    LazyFactory("taskrl.tasks.halfcheetah_mo", "HalfCheetahMultiObjective"), relabelable=True,
+    description="HalfCheetah: weights on velocity, control, height, spin (thesis 001 §3.6)")
 for _name in ("ML10", "ML45"):
     TASK_FAMILIES.register(
         _name, LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",
