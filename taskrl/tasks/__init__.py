@@ -47,6 +47,9 @@ TASK_FAMILIES.register(
     "HalfCheetahMultiObjective",
     LazyFactory("taskrl.tasks.halfcheetah_mo", "HalfCheetahMultiObjective"), relabelable=True,
     description="HalfCheetah: weights on velocity, control, height, spin (thesis 001 §3.6)")
+TASK_FAMILIES.register(
+    "AntDirection", LazyFactory("taskrl.tasks.ant_direction", "AntDirection"), relabelable=True,
+    description="Ant: run in direction theta (thesis 001 §3.6)")
 for _name in ("ML10", "ML45"):
     TASK_FAMILIES.register(
         _name, LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",

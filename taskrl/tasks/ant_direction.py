@@ -1,0 +1,89 @@
+"""AntDirection (thesis 001 §3.6, Fig 3.4 e): run in the direction θ given by the task.
+
+On gymnasium's Ant-v5 (:class:`~taskrl.tasks.halfcheetah_mo.MujocoTaskFamily`: gymnasium's reset
+noise from the family RNG, time limit 1000 reported as ``truncated``). The observation is Ant-v5's
+105-d ``[qpos[2:] (13), qvel (14), clip(cfrc_ext[1:], -1, 1) (78)]``. z = (θ,), θ ~ U[−π, π];
+the 25 evaluation tasks are evenly spaced angles θ_k = −π + 2πk/25 (ORIGINALS.md). The reward
+(ORIGINALS.md; thesis 001 §3.6 gives only its first term)::
+
+    r(s, a, s' | θ) = ‖v_xy‖ · 1[cos∠(v_xy, (cos θ, sin θ)) > cos 15°]
+                      − 0.5 ‖a‖² − 0.5e-3 Σ clip(cfrc_ext, −1, 1)² + 1
+
+with ``v_xy = qvel[0:2]`` of ``next_obs`` (the torso's linear velocity; the original took the
+finite difference of the torso position, which is not in the observation) and the contact
+forces of ``next_obs``. The episode terminates when the torso height qpos[2] leaves [0.2, 1]
+(or the state is non-finite), as Ant-v5 does.
+
+The reward is not linear in z (the indicator), so there is no ``reward_features`` fast path;
+:meth:`AntDirection.reward_parts` splits it into the z-dependent speed term and the
+z-independent rest for relabelers that want to cache the latter.
+"""
+
+from __future__ import annotations
+
+import math
+from types import ModuleType
+
+import numpy as np
+
+from taskrl.tasks.base import Array
+from taskrl.tasks.halfcheetah_mo import MujocoTaskFamily
+
+_COS_15 = math.cos(math.radians(15.0))
+
+
+class AntDirection(MujocoTaskFamily):
+    """Ant-v5 running in direction θ (see the module docstring for the reward).
+
+    Options (``AntDirection:horizon=200``): ``horizon`` (time limit, default 1000).
+    """
+
+    task_dim = 1
+    CTRL_COST = 0.5
+    CONTACT_COST = 0.5e-3
+    ALIVE_BONUS = 1.0
+    HEALTHY_Z = (0.2, 1.0)
+    VEL = slice(13, 15)  # qvel[0:2] in the observation
+    CONTACT = slice(27, None)  # clipped contact forces in the observation
+
+    def __init__(self, horizon: int = 1000) -> None:
+        from gymnasium.envs.mujoco.ant_v5 import AntEnv
+
+        super().__init__(AntEnv(), horizon)
+
+    def sample_tasks(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(-math.pi, math.pi, size=(n, 1)).astype(np.float32)
+
+    def eval_tasks(self) -> np.ndarray:
+        """25 evenly spaced directions θ_k = −π + 2πk/25 (ORIGINALS.md)."""
+        k = np.arange(self.n_eval_tasks)
+        return (-math.pi + 2 * math.pi * k / self.n_eval_tasks).astype(np.float32)[:, None]
+
+    @staticmethod
+    def reward_parts(obs: Array, action: Array, next_obs: Array, z: Array,
+                     xp: ModuleType = np) -> tuple[Array, Array]:
+        """(speed term under θ, z-independent rest), each broadcast over the batch shape."""
+        v = next_obs[..., AntDirection.VEL]
+        speed = xp.sqrt(xp.sum(v * v, axis=-1))
+        theta = z[..., 0]
+        along = v[..., 0] * xp.cos(theta) + v[..., 1] * xp.sin(theta)
+        # cos∠(v, u) > cos 15°  ⇔  v·u > cos 15° ‖v‖ (false for v = 0)
+        direction = xp.where(along > _COS_15 * speed, speed, 0.0)
+        contact = xp.clip(next_obs[..., AntDirection.CONTACT], -1.0, 1.0)
+        rest = (AntDirection.ALIVE_BONUS
+                - AntDirection.CTRL_COST * xp.sum(action * action, axis=-1)
+                - AntDirection.CONTACT_COST * xp.sum(contact * contact, axis=-1))
+        return direction, rest
+
+    @staticmethod
+    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
+        direction, rest = AntDirection.reward_parts(obs, action, next_obs, z, xp)
+        return direction + rest
+
+    @staticmethod
+    def terminal(next_obs: Array, xp: ModuleType = np) -> Array:
+        """Torso height qpos[2] (= obs[0]) outside [0.2, 1], or a non-finite state."""
+        z = next_obs[..., 0]
+        low, high = AntDirection.HEALTHY_Z
+        finite = xp.all(xp.isfinite(next_obs[..., :27]), axis=-1)
+        return ~(finite & (z >= low) & (z <= high))
