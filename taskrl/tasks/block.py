@@ -40,6 +40,22 @@ The walls are box geoms added to the world body of gymnasium's own XML (edited w
 ``xml.etree``); each box is ``max height`` tall and is moved vertically so that its top sits at the
 sampled height (the part below the floor is never touched), so only ``geom_pos`` changes between
 episodes and MuJoCo's bounding volumes stay valid.
+
+Options for the thesis 001 §2.6 comparisons (all off by default, so the envs above are
+unchanged):
+
+* ``com_velocity_penalty = c``: each step's reward loses ``c · |v_com,x|``, the forward speed of
+  the robot's centre of mass (the torso subtree's, finite difference across the step ÷ dt):
+  the "extra penalty on the velocity of the Center of Mass" of Fig 2.6 (no coefficient in the
+  thesis; the presets pick one).
+* ``walls = False``: the wall-free env the DIAYN skills are trained in (thesis 001 §2.6, "an
+  environment without any walls"): every wall sinks below the floor, reads height 0 and gives no
+  reward (the observation keeps its size, so the same networks fit both envs).
+* ``com_obs = True``: append the ground-truth centre of mass (x, z) to the observation (HIRO's
+  goal space, Fig 2.7).
+* reset option ``{"layout_seed": k}``: every later episode draws its wall heights from a
+  generator seeded with ``k`` (one fixed configuration; ``None`` undoes it): MLSH's fixed
+  environment configuration per period.
 """
 
 from __future__ import annotations
@@ -106,8 +122,15 @@ class _BlockMixin:
     def _build(
         self, horizon: int, n_walls: int, wall_spacing: float, wall_length: float,
         wall_width: float, wall_height_range: tuple[float, float], kwargs: dict[str, Any],
+        walls: bool = True, com_velocity_penalty: float = 0.0, com_obs: bool = False,
     ) -> None:
         """The shared constructor: walls, XML with the walls, gymnasium's env, pickling."""
+        if not (np.isfinite(com_velocity_penalty) and com_velocity_penalty >= 0):
+            raise ValueError(f"com_velocity_penalty must be >= 0, got {com_velocity_penalty}")
+        self.walls = bool(walls)
+        self.com_velocity_penalty = float(com_velocity_penalty)
+        self.com_obs = bool(com_obs)
+        self.layout_seed: int | None = None
         self._init_walls(n_walls, wall_spacing, wall_length, wall_width, wall_height_range, horizon)
         path = self._make_xml_file(self._base_xml)
         try:
@@ -116,7 +139,8 @@ class _BlockMixin:
             os.unlink(path)
         utils.EzPickle.__init__(
             self, horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
-            **kwargs,
+            walls=self.walls, com_velocity_penalty=self.com_velocity_penalty,
+            com_obs=self.com_obs, **kwargs,
         )
         self._finish_init(self._base_env._get_obs(self).size)
 
@@ -164,15 +188,20 @@ class _BlockMixin:
         self._wall_geom_ids = np.array(
             [self.model.geom(f"wall_{i}").id for i in range(self.n_walls)], dtype=np.int64
         )
-        dim = self.robot_obs_dim + 2 * WALL_OBS_DIM
+        self._torso_id = self.model.body("torso").id
+        dim = self.robot_obs_dim + 2 * WALL_OBS_DIM + (2 if self.com_obs else 0)
         self.observation_space = Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float64)
         self._apply_heights()
 
     # ---- layout ------------------------------------------------------------------------
     def sample_walls(self) -> None:
-        """Draw a new configuration of wall heights from ``np_random`` (done at every reset)."""
+        """Draw a new configuration of wall heights from ``np_random`` (done at every reset; from
+        a generator seeded with ``layout_seed`` when set; all 0 without walls)."""
         lo, hi = self.wall_height_range
-        self.set_wall_heights(self.np_random.uniform(lo, hi, size=self.n_walls))
+        rng = (self.np_random if self.layout_seed is None
+               else np.random.default_rng(self.layout_seed))
+        heights = rng.uniform(lo, hi, size=self.n_walls)
+        self.set_wall_heights(heights if self.walls else np.zeros(self.n_walls))
 
     def set_wall_heights(self, heights: Any) -> None:
         """Set the wall heights (the next ``mj_forward``/step places the geoms)."""
@@ -185,16 +214,19 @@ class _BlockMixin:
     def get_extra_state(self) -> dict[str, Any]:
         """Wall heights, walls already cleared and the step counter (mid-episode checkpoints)."""
         return {"heights": self.wall_heights.tolist(), "cleared": self._cleared.tolist(),
-                "t": self._t}
+                "t": self._t, "layout_seed": self.layout_seed}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
         self.set_wall_heights(state["heights"])
         self._cleared = np.asarray(state["cleared"], dtype=bool)
         self._t = int(state["t"])
+        seed = state.get("layout_seed")  # absent in checkpoints written before the option
+        self.layout_seed = None if seed is None else int(seed)
 
     def _apply_heights(self) -> None:
         half = self.wall_height_range[1] / 2.0  # box half-height (fixed size)
-        self.model.geom_pos[self._wall_geom_ids, 2] = self.wall_heights - half
+        top = self.wall_heights if self.walls else np.full(self.n_walls, -2.0 * half)
+        self.model.geom_pos[self._wall_geom_ids, 2] = top - half
 
     # ---- queries -----------------------------------------------------------------------
     @property
@@ -223,7 +255,10 @@ class _BlockMixin:
         )
 
     def _wall_reward(self) -> tuple[float, int]:
-        """+1 per wall passed for the first time this episode; returns (reward, n_new)."""
+        """+1 per wall passed for the first time this episode; returns (reward, n_new)
+        (always (0, 0) without walls)."""
+        if not self.walls:
+            return 0.0, 0
         k = self._n_passed(self.torso_x)
         new = ~self._cleared[:k]
         n_new = int(new.sum())
@@ -239,8 +274,24 @@ class _BlockMixin:
         """The robot's own gymnasium observation (first in this env's observation)."""
         return self._base_env._get_obs(self)
 
+    @property
+    def com_xz(self) -> np.ndarray:
+        """The (x, z) of the robot's centre of mass (the torso subtree's)."""
+        return self.data.subtree_com[self._torso_id][[0, 2]].copy()
+
     def _get_obs(self) -> np.ndarray:
-        return np.concatenate([self._robot_obs(), self.wall_obs()])
+        parts = [self._robot_obs(), self.wall_obs()]
+        if self.com_obs:
+            parts.append(self.com_xz)
+        return np.concatenate(parts)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """gymnasium's reset; ``options={"layout_seed": k}`` fixes the wall heights of this and
+        later episodes (``None`` undoes it; module docstring)."""
+        if options and "layout_seed" in options:
+            k = options["layout_seed"]
+            self.layout_seed = None if k is None else int(k)
+        return super().reset(seed=seed, options=options)  # type: ignore[misc]
 
     def _terminated(self) -> bool:
         return False
@@ -259,9 +310,14 @@ class _BlockMixin:
         }
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        x_before = float(self.data.subtree_com[self._torso_id][0])
         self.do_simulation(action, self.frame_skip)  # type: ignore[attr-defined]
         self._t += 1
+        com_speed = abs(float(self.data.subtree_com[self._torso_id][0]) - x_before) / float(
+            self.dt)  # type: ignore[attr-defined]
         reward, n_new = self._wall_reward()
+        if self.com_velocity_penalty > 0:
+            reward -= self.com_velocity_penalty * com_speed
         obs = self._get_obs()
         terminated = self._terminated()
         truncated = self._t >= self.horizon
@@ -269,6 +325,7 @@ class _BlockMixin:
             "x_position": self.torso_x,
             "walls_cleared": self.walls_cleared,
             "new_walls_cleared": n_new,
+            "com_speed": com_speed,
         }
         if self.render_mode == "human":  # type: ignore[attr-defined]
             self.render()  # type: ignore[attr-defined]
@@ -293,10 +350,13 @@ class HopperBlock(_BlockMixin, HopperEnv):
         wall_length: float = 0.2,
         wall_width: float = 2.0,
         wall_height_range: tuple[float, float] = (0.1, 0.4),
+        walls: bool = True,
+        com_velocity_penalty: float = 0.0,
+        com_obs: bool = False,
         **kwargs: Any,
     ) -> None:
         self._build(horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
-                    kwargs)
+                    kwargs, walls, com_velocity_penalty, com_obs)
 
     def _terminated(self) -> bool:
         return (not self.is_healthy) and self._terminate_when_unhealthy
@@ -319,10 +379,13 @@ class HalfCheetahBlock(_BlockMixin, HalfCheetahEnv):
         wall_length: float = 0.2,
         wall_width: float = 2.0,
         wall_height_range: tuple[float, float] = (0.1, 0.4),
+        walls: bool = True,
+        com_velocity_penalty: float = 0.0,
+        com_obs: bool = False,
         **kwargs: Any,
     ) -> None:
         self._build(horizon, n_walls, wall_spacing, wall_length, wall_width, wall_height_range,
-                    kwargs)
+                    kwargs, walls, com_velocity_penalty, com_obs)
 
 
 __all__ = ["WALL_OBS_DIM", "HalfCheetahBlock", "HopperBlock"]

@@ -21,7 +21,22 @@ follow rllab's ``GatherEnv`` (Duan et al., 2016), which HiPPO used:
   truncated after ``max_episode_steps`` steps.
 
 Observation = robot ego observation (``qpos[2:]`` + ``qvel``; ``robot_obs_dim`` entries, first)
-+ apple lidar (``n_bins``) + bomb lidar (``n_bins``).
++ apple lidar (``n_bins``) + bomb lidar (``n_bins``) [+ the robot's (x, y) with ``com_obs``].
+
+Options for the thesis 001 §2.6 comparisons (all off by default, so the envs above are
+unchanged):
+
+* ``com_velocity_penalty = c``: the reward of each step loses ``c · ‖v_com‖``, the speed over
+  the ground of the robot's centre of mass (the finite difference of the robot's xy across the
+  step, ÷ dt): the "extra penalty on the velocity of the Center of Mass" of Fig 2.6. The
+  thesis gives no coefficient; the presets pick one (``taskrl.presets.hippo_baselines``).
+* ``walls = False``: no walls around the arena (the wall-free pre-training env of the skills;
+  with ``n_apples = n_bombs = 0`` the episode then only ends at ``max_episode_steps``).
+* ``com_obs = True``: append the ground-truth (x, y) of the robot to the observation (after the
+  lidars): what HIRO needs as its goal space (thesis 001 Fig 2.7).
+* reset option ``{"layout_seed": k}``: from this reset on, every episode draws its objects from
+  a generator seeded with ``k`` (the same configuration each episode) until a reset passes
+  ``{"layout_seed": None}`` (MLSH's fixed environment configuration per period).
 """
 
 from __future__ import annotations
@@ -72,7 +87,9 @@ def lidar(
     return readings
 
 
-def _walls_xml(activity_range: float) -> str:
+def _walls_xml(activity_range: float, walls: bool = True) -> str:
+    if not walls:
+        return ""
     d = activity_range + 1.0
     attrs = 'type="box" conaffinity="1" contype="0" condim="3" rgba="0.8 0.9 0.8 1"'
     return "\n".join(
@@ -104,7 +121,8 @@ _LIGHT = (
 )
 
 
-def snake_xml(activity_range: float = 6.0, n_links: int = 5, link_length: float = 0.5) -> str:
+def snake_xml(activity_range: float = 6.0, n_links: int = 5, link_length: float = 0.5,
+              walls: bool = True) -> str:
     """Planar 5-link snake in a viscous medium (Swimmer-like), motors ctrl ±50, walls.
 
     The head (torso) is placed so that the straight snake's centre of mass — the robot's xy —
@@ -137,7 +155,7 @@ def snake_xml(activity_range: float = 6.0, n_links: int = 5, link_length: float 
     {_LIGHT}
     <geom conaffinity="0" contype="0" condim="3" material="MatPlane" name="floor"
       pos="0 0 -0.1" rgba="0.8 0.9 0.8 1" size="40 40 0.1" type="plane"/>
-    {_walls_xml(activity_range)}
+    {_walls_xml(activity_range, walls)}
     <body name="torso" pos="{centre:g} 0 0">
       <camera name="track" mode="trackcom" pos="0 -3 3" xyaxes="1 0 0 0 1 1"/>
       <geom density="1000" fromto="{half:g} 0 0 {-half:g} 0 0" size="0.1" type="capsule"/>
@@ -154,8 +172,8 @@ def snake_xml(activity_range: float = 6.0, n_links: int = 5, link_length: float 
 """
 
 
-def ant_xml(activity_range: float = 6.0, gear: float = 30.0) -> str:
-    """Gymnasium's ant.xml with low gear (30) and the Gather walls."""
+def ant_xml(activity_range: float = 6.0, gear: float = 30.0, walls: bool = True) -> str:
+    """Gymnasium's ant.xml with low gear (30) and the Gather walls (none if not ``walls``)."""
     legs = [
         ("front_left_leg", 1, 1, "-1 1 0", "30 70", "left"),
         ("front_right_leg", -1, 1, "1 1 0", "-70 -30", "right"),
@@ -198,7 +216,7 @@ def ant_xml(activity_range: float = 6.0, gear: float = 30.0) -> str:
     {_LIGHT}
     <geom conaffinity="1" condim="3" material="MatPlane" name="floor" pos="0 0 0"
       rgba="0.8 0.9 0.8 1" size="40 40 40" type="plane"/>
-    {_walls_xml(activity_range)}
+    {_walls_xml(activity_range, walls)}
     <body name="torso" pos="0 0 0.75">
       <camera name="track" mode="trackcom" pos="0 -3 0.3" xyaxes="1 0 0 0 0 1"/>
       <geom name="torso_geom" pos="0 0 0" size="0.25" type="sphere"/>
@@ -257,9 +275,16 @@ class GatherEnv(MujocoEnv):
         max_episode_steps: int = 5000,
         reset_noise_scale: float = 0.1,
         normalized_actions: bool = True,
+        com_velocity_penalty: float = 0.0,
+        com_obs: bool = False,
         render_mode: str | None = None,
         **kwargs,
     ):
+        if not (np.isfinite(com_velocity_penalty) and com_velocity_penalty >= 0):
+            raise ValueError(f"com_velocity_penalty must be >= 0, got {com_velocity_penalty}")
+        self.com_velocity_penalty = float(com_velocity_penalty)
+        self.com_obs = bool(com_obs)
+        self.layout_seed: int | None = None
         self.normalized_actions = bool(normalized_actions)
         self.n_apples = int(n_apples)
         self.n_bombs = int(n_bombs)
@@ -288,7 +313,7 @@ class GatherEnv(MujocoEnv):
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
         self._torso_id = self.model.body(self.torso_name).id
         self.robot_obs_dim = int(self._robot_obs().size)
-        self.obs_dim = self.robot_obs_dim + 2 * self.n_bins
+        self.obs_dim = self.robot_obs_dim + 2 * self.n_bins + (2 if self.com_obs else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
         low, high = self.model.actuator_ctrlrange.T.astype(np.float64)
         self._ctrl_mid, self._ctrl_half = (high + low) / 2, (high - low) / 2
@@ -323,11 +348,13 @@ class GatherEnv(MujocoEnv):
 
     # ----- objects --------------------------------------------------------------------------
     def _sample_objects(self) -> tuple[np.ndarray, np.ndarray]:
+        rng = (self.np_random if self.layout_seed is None
+               else np.random.default_rng(self.layout_seed))
         half = int(self.activity_range // 2)
         taken: set[tuple[int, int]] = set()
         objs: list[tuple[int, int]] = []
         while len(objs) < self.n_apples + self.n_bombs:
-            x, y = (int(v) * 2 for v in self.np_random.integers(-half, half, size=2))
+            x, y = (int(v) * 2 for v in rng.integers(-half, half, size=2))
             if x * x + y * y < self.robot_object_spacing**2 or (x, y) in taken:
                 continue
             taken.add((x, y))
@@ -343,16 +370,21 @@ class GatherEnv(MujocoEnv):
     def get_extra_state(self) -> dict:
         """Objects left and the step counter (for mid-episode checkpoints)."""
         return {"apples": self.apples.tolist(), "bombs": self.bombs.tolist(),
-                "elapsed_steps": self._elapsed_steps}
+                "elapsed_steps": self._elapsed_steps, "layout_seed": self.layout_seed}
 
     def set_extra_state(self, state: dict) -> None:
         self.apples = np.asarray(state["apples"], np.float64).reshape(-1, 2)
         self.bombs = np.asarray(state["bombs"], np.float64).reshape(-1, 2)
         self._elapsed_steps = int(state["elapsed_steps"])
+        seed = state.get("layout_seed")  # absent in checkpoints written before the option
+        self.layout_seed = None if seed is None else int(seed)
 
     def _get_obs(self) -> np.ndarray:
         apple, bomb = self.readings()
-        return np.concatenate([self._robot_obs(), apple, bomb])
+        parts = [self._robot_obs(), apple, bomb]
+        if self.com_obs:
+            parts.append(self.robot_xy)
+        return np.concatenate(parts)
 
     def _info(self) -> dict:
         return {
@@ -363,9 +395,12 @@ class GatherEnv(MujocoEnv):
 
     # ----- gym API --------------------------------------------------------------------------
     def step(self, action):
+        xy_before = self.robot_xy
         self.do_simulation(self.control(action), self.frame_skip)
         self._elapsed_steps += 1
-        info: dict = {"apples_caught": 0, "bombs_caught": 0, "fell": False}
+        com_speed = float(np.hypot(*(self.robot_xy - xy_before)) / self.dt)
+        info: dict = {"apples_caught": 0, "bombs_caught": 0, "fell": False,
+                      "com_speed": com_speed}
         if self._fell():
             reward, terminated = self.fall_reward, True
             info["fell"] = True
@@ -380,12 +415,23 @@ class GatherEnv(MujocoEnv):
             reward += self.apple_reward * hit_a.sum() + self.bomb_reward * hit_b.sum()
             self.apples = self.apples[~hit_a]
             self.bombs = self.bombs[~hit_b]
-            terminated = len(self.apples) == 0 and len(self.bombs) == 0
+            terminated = (self.n_apples + self.n_bombs > 0 and len(self.apples) == 0
+                          and len(self.bombs) == 0)
+        if self.com_velocity_penalty > 0:
+            reward -= self.com_velocity_penalty * com_speed
         truncated = (not terminated) and self._elapsed_steps >= self.max_episode_steps
         info.update(self._info())
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), float(reward), bool(terminated), bool(truncated), info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """gymnasium's reset; ``options={"layout_seed": k}`` fixes the object layout of this
+        and later episodes (``None`` draws a new one each episode again; module docstring)."""
+        if options and "layout_seed" in options:
+            k = options["layout_seed"]
+            self.layout_seed = None if k is None else int(k)
+        return super().reset(seed=seed, options=options)
 
     def reset_model(self):
         noise = self._reset_noise_scale
@@ -409,9 +455,11 @@ class SnakeGather(GatherEnv):
     Robot observation: qpos[2:] (heading + 4 joint angles) + qvel (7) = 12 entries.
     """
 
-    def __init__(self, frame_skip: int = 4, activity_range: float = 6.0, **kwargs):
+    def __init__(self, frame_skip: int = 4, activity_range: float = 6.0, walls: bool = True,
+                 **kwargs):
+        self.walls = bool(walls)
         super().__init__(
-            snake_xml(activity_range),
+            snake_xml(activity_range, walls=self.walls),
             "snake_gather",
             frame_skip,
             activity_range=activity_range,
@@ -433,12 +481,14 @@ class AntGather(GatherEnv):
         gear: float = 30.0,
         healthy_z_range: tuple[float, float] = (0.3, 1.0),
         fall_reward: float = -10.0,
+        walls: bool = True,
         **kwargs,
     ):
+        self.walls = bool(walls)
         self.healthy_z_range = (float(healthy_z_range[0]), float(healthy_z_range[1]))
         self.fall_reward = float(fall_reward)
         super().__init__(
-            ant_xml(activity_range, gear),
+            ant_xml(activity_range, gear, walls=self.walls),
             "ant_gather",
             frame_skip,
             activity_range=activity_range,
