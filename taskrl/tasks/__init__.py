@@ -36,6 +36,8 @@ TASK_FAMILIES.register("PointReacher", PointReacher, relabelable=True,
                        description="point mass: reach a goal, avoid an obstacle (thesis 001 §3.6)")
 TASK_FAMILIES.register("CueRecall", LazyFactory("taskrl.tasks.memory", "CueRecall"),
                        description="memory sanity task: recall the step-0 cue at the last step")
+TASK_FAMILIES.register("PointMass", LazyFactory("taskrl.tasks.point_mass", "PointMass"),
+                       description="kinematic 2-D point: toy task of DIAYN, Option-Critic, HIRO")
 for _name in ("SnakeGather", "AntGather"):
     TASK_FAMILIES.register(_name, LazyFactory("taskrl.tasks.gather", _name),
                            description=f"{_name[:-6]} Gather: apples and bombs, lidar "
@@ -50,6 +52,12 @@ TASK_FAMILIES.register(
 TASK_FAMILIES.register(
     "AntDirection", LazyFactory("taskrl.tasks.ant_direction", "AntDirection"), relabelable=True,
     description="Ant: run in direction theta (thesis 001 §3.6)")
+TASK_FAMILIES.register(
+    "Fetch", LazyFactory("taskrl.tasks.fetch", "FetchEnergySafety"), relabelable=True,
+    description="Fetch reach with energy and safety terms (thesis 001 §3.6)")
+TASK_FAMILIES.register(
+    "FetchReachGoal", LazyFactory("taskrl.tasks.fetch", "FetchReachGoal"), relabelable=True,
+    description="FetchReach-v4 as a family: z = goal, sparse reward (HER vs SB3)")
 for _name in ("ML10", "ML45"):
     TASK_FAMILIES.register(
         _name, LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",
