@@ -6,6 +6,7 @@ from taskrl.config import RunConfig
 from taskrl.errors import TaskRLError
 from taskrl.presets import (
     gh_fig3_4,
+    gh_mujoco,
     hippo_fig2_3,
     instructions_fig5_3,
     offpolicy_gym,
@@ -15,7 +16,7 @@ from taskrl.presets import (
 )
 
 PRESETS: dict[str, tuple[RunConfig, str]] = {
-    **gh_fig3_4.presets(), **hippo_fig2_3.presets(), **vmpo_fig5_1.presets(),
+    **gh_fig3_4.presets(), **gh_mujoco.presets(), **hippo_fig2_3.presets(), **vmpo_fig5_1.presets(),
     **instructions_fig5_3.presets(), **ppo_gym.presets(), **vmpo_gym.presets(), **offpolicy_gym.presets(),
 }
 
