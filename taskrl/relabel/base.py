@@ -7,10 +7,10 @@ the optional linear-reward fast path.
     @staticmethod
     def reward_features(obs, action, next_obs, xp=np) -> Array   # (..., F)
     @staticmethod
-    def feature_weights(z, xp=np) -> Array                       # (..., F); optional
+    def reward_weights(z, xp=np) -> Array                       # (..., F); optional
 
-with ``reward(obs, action, next_obs, z) == sum(reward_features(...) * feature_weights(z), -1)``.
-Without ``feature_weights`` the weights are ``z`` itself (HalfCheetahMultiObjective:
+with ``reward(obs, action, next_obs, z) == sum(reward_features(...) * reward_weights(z), -1)``.
+Without ``reward_weights`` the weights are ``z`` itself (HalfCheetahMultiObjective:
 ``r = z · [velocity, ctrl, height, angular velocity]``, ORIGINALS.md). Then
 R(τ|v) = Σ_t γ^t f_t · w(v) = Φ(τ) · w(v) with Φ(τ) = Σ_t γ^t f_t (thesis 001 Algorithm 4,
 line 4), so AIR's K × N returns are one (K, F) × (F, N) product over discounted feature sums
@@ -187,7 +187,7 @@ def linear_reward(family: TaskFamily) -> LinearReward | None:
     features = getattr(family, "reward_features", None)
     if not callable(features):
         return None
-    weights = getattr(family, "feature_weights", None)
+    weights = getattr(family, "reward_weights", None)
     return LinearReward(features, weights if callable(weights) else _identity_weights)
 
 
@@ -216,6 +216,6 @@ def check_linear_reward(family: TaskFamily, lin: LinearReward, traj: Trajectory,
     if not np.allclose(got, want, rtol=1e-4, atol=1e-4 * scale):
         raise TaskRLError(
             f"{type(family).__name__}.reward_features · weights differs from its reward by up "
-            f"to {float(np.abs(got - want).max()):.3g}: fix reward_features/feature_weights or "
+            f"to {float(np.abs(got - want).max()):.3g}: fix reward_features/reward_weights or "
             "remove them (relabelers then use reward alone)")
     _CHECKED.add(type(family))

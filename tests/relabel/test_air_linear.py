@@ -64,7 +64,7 @@ class LinearCheetah(TaskFamily):
 
 class AngleWeights(LinearCheetah):
     """Non-identity weights: z = (θ, s), w(z) = s · (cos θ, sin θ, 0, 0) over the same
-    features (``feature_weights``)."""
+    features (``reward_weights``)."""
 
     task_dim = 2
 
@@ -73,7 +73,7 @@ class AngleWeights(LinearCheetah):
                         axis=1).astype(np.float32)
 
     @staticmethod
-    def feature_weights(z, xp=np):
+    def reward_weights(z, xp=np):
         zero = 0.0 * z[..., 0]
         return xp.stack([z[..., 1] * xp.cos(z[..., 0]), z[..., 1] * xp.sin(z[..., 0]), zero, zero],
                         axis=-1)
@@ -81,7 +81,7 @@ class AngleWeights(LinearCheetah):
     @staticmethod
     def reward(obs, action, next_obs, z, xp=np):
         f = LinearCheetah.reward_features(obs, action, next_obs, xp)
-        return xp.sum(f * AngleWeights.feature_weights(z, xp), axis=-1)
+        return xp.sum(f * AngleWeights.reward_weights(z, xp), axis=-1)
 
 
 def rollouts(env, rng, n, min_len=None):
@@ -298,3 +298,43 @@ def test_generic_path_unchanged_for_nonlinear_family(monkeypatch):
     AIRRelabel(k=5).select([traj], RelabelContext(env, 0.97, np.random.default_rng(0),
                                                   cache=cache))
     assert called
+
+
+def test_halfcheetah_multiobjective_fast_path_equals_generic():
+    # The real family (issue 12 item 6's target), short horizon; random-action rollouts.
+    from taskrl.tasks import make_family
+
+    env = make_family("HalfCheetahMultiObjective:horizon=30")
+    assert linear_reward(env) is not None
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+
+    def episode(z):
+        env.set_task(z)
+        obs, _ = env.reset()
+        rows, done = [], False
+        while not done:
+            a = rng.uniform(-1, 1, act_dim).astype(np.float32)
+            nxt, _, term, trunc, _ = env.step(a)
+            rows.append((obs, a, nxt))
+            obs, done = nxt, term or trunc
+        return Trajectory(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                          np.array([r[2] for r in rows]), np.zeros(len(rows), bool),
+                          np.asarray(z, np.float32))
+
+    trajs = [episode(z) for z in env.sample_tasks(rng, 12)]
+    cache = TrajectoryCache(10, env.horizon, obs_dim, act_dim)
+    for tr in trajs[:10]:
+        cache.add(tr)
+    outs, pcts = [], []
+    for air in (AIRRelabel(k=50), AIRRelabel(k=50, linear=False)):
+        ctx = RelabelContext(env, 0.99, np.random.default_rng(1), cache=cache)
+        outs.append(np.stack([o[0] for o in air.select(trajs[10:], ctx)]))
+        ctx = RelabelContext(env, 0.99, np.random.default_rng(1), cache=cache)
+        pcts.append(np.stack([air.percentiles(t, candidate_tasks(t, ctx, 50), ctx)
+                              for t in trajs[10:]]))
+    np.testing.assert_array_equal(pcts[0], pcts[1])
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert len(np.unique(pcts[0])) > 3
+    env.close()
