@@ -123,6 +123,11 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
     """Replay capacity in transitions (original and relabeled copies together)."""
     warmup_steps: int = 1000
     """Env steps collected before the first update."""
+    eval_tasks: int = 0
+    """Number of fixed evaluation tasks (one deterministic episode each, all in lockstep);
+    0 = the family's default (25 for the point families, 5 episodes for a gymnasium env).
+    The Fig 3.4 presets use 500 (ORIGINALS.md: the point envs were evaluated on random
+    tasks; 25 are too few to rank strategies, issue 15)."""
     hidden: tuple[int, ...] = (300, 300, 300)
     """Default of this config: the PointReacher SAC widths (ORIGINALS.md)."""
     gamma: float = 0.97
@@ -400,6 +405,7 @@ def _type_error(name: str, value: Any, hint: Any) -> str | None:
 
 def check_fields(config: RunConfig) -> None:
     """Validate every field of ``config`` by its declared type and its :data:`FIELD_RANGES`
+    "eval_tasks": NON_NEGATIVE,
     entry (NaN and inf are out of every range); the one place every config class checks its
     fields. Raises a one-line :class:`TaskRLError` naming the field, the value and the rule."""
     hints = typing.get_type_hints(type(config))
