@@ -6,7 +6,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 from taskrl.errors import TaskRLError
@@ -118,24 +117,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from taskrl.config import apply_overrides
-    from taskrl.presets import get_preset
-    from taskrl.registry import SWEEP_BACKENDS
-    from taskrl.sweeps import TrialState, run_trials, seed_trials
+    from taskrl.sweeps.command import run_sweep
 
-    apply_overrides(get_preset(args.preset), args.overrides)  # fail fast on bad input
-    backend = SWEEP_BACKENDS.make(args.backend, jobs=args.jobs)
-    base = Path(args.out or f"runs/{args.preset}-sweep-{time.strftime('%Y%m%d-%H%M%S')}")
-    if base.exists() and any(base.iterdir()):
-        raise TaskRLError(f"sweep dir {base} already exists; pick another --out")
-    base.mkdir(parents=True, exist_ok=True)
-    seeds = range(args.first_seed, args.first_seed + args.seeds)
-    results = run_trials(backend, seed_trials(args.preset, args.overrides, seeds, base))
-    print(f"sweep dir: {base}\nreport:    taskrl report {base}")
-    failed = [r.trial.name for r in results if r.state is not TrialState.DONE]
-    if failed:
-        raise TaskRLError(f"{', '.join(failed)} failed; their logs are in {base}")
-    return 0
+    return run_sweep(args)
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -157,6 +141,15 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from taskrl.report import write_report
 
     out = Path(args.out) if args.out else RESULTS_DIR / "report"
+    if args.with_files and not args.html:
+        raise TaskRLError("--with only applies to --html pages; add --html")
+    if args.html:
+        from taskrl.report.html import write_html_reports
+
+        for page in write_html_reports([Path(p) for p in args.run_dirs], out,
+                                       [Path(p) for p in args.with_files or ()]):
+            print(f"page: {page}")
+        return 0
     pngs, md = write_report([Path(p) for p in args.run_dirs], out)
     print(md.read_text(), end="")
     for p in pngs:
@@ -219,15 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="result file (default taskrl-results/<run>/final.json)")
     e.set_defaults(fn=_cmd_eval)
 
-    s = sub.add_parser("sweep", help="one run per seed, on a sweep backend (local processes)")
-    s.add_argument("preset")
-    s.add_argument("overrides", nargs="*", metavar="key=value")
-    s.add_argument("--seeds", type=int, default=3)
-    s.add_argument("--first-seed", type=int, default=0)
-    s.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2))
-    s.add_argument("--out", default=None)
-    s.add_argument("--backend", default="local",
-                   help="where trials run (`taskrl list` shows the sweep backends; default local)")
+    s = sub.add_parser("sweep", help="a grid of config values x seeds, on a sweep backend "
+                       "(local processes or a Ray cluster)")
+    from taskrl.sweeps.command import add_sweep_arguments
+
+    add_sweep_arguments(s)
     s.set_defaults(fn=_cmd_sweep)
 
     ck = sub.add_parser("check", help="conformance checks of task families (gymnasium env "
@@ -238,9 +227,18 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--seed", type=int, default=0)
     ck.set_defaults(fn=_cmd_check)
 
-    rp = sub.add_parser("report", help="learning curves (mean ± std over seeds) and a table")
-    rp.add_argument("run_dirs", nargs="+")
+    rp = sub.add_parser("report", help="learning curves (mean ± std over seeds) and a table; "
+                        "--html: one self-contained page per sweep (bootstrap CIs, IQM, thesis "
+                        "layouts and numbers)")
+    rp.add_argument("run_dirs", nargs="+", metavar="DIR",
+                    help="sweep dirs, run dirs or folders of runs (--html: one page per DIR)")
     rp.add_argument("--out", default=None, help="output dir (default taskrl-results/report)")
+    rp.add_argument("--html", action="store_true",
+                    help="write DIR-name.html per DIR instead of PNGs and report.md")
+    rp.add_argument("--with", dest="with_files", action="append", metavar="PATH",
+                    help="(--html) transfer.json / skill_diversity.json files, or folders "
+                    "holding them, for the Table 2.1 / 2.2 columns (repeatable; each run's "
+                    "eval/ and taskrl-results/<run>/ are searched anyway)")
     rp.set_defaults(fn=_cmd_report)
 
     tr = sub.add_parser("transfer", help="returns on dynamics-perturbed envs (thesis 001 Table 2.1)")

@@ -21,11 +21,15 @@ from taskrl.sweeps.base import (
     seed_trials,
 )
 from taskrl.sweeps.local import LocalBackend
+from taskrl.sweeps.ray_backend import RayBackend  # imports Ray only when a sweep starts
 
 SWEEP_BACKENDS.register(
     "local", LocalBackend, "child processes on this machine, --jobs at a time (the default)")
+SWEEP_BACKENDS.register(
+    "ray", RayBackend, "Ray actors on a Ray cluster (--address) or a local Ray; trials retried "
+    "from their last checkpoint when a node dies (needs the [ray] extra)")
 
 __all__ = [
-    "LocalBackend", "SweepBackend", "SweepProgress", "Trial", "TrialResult", "TrialState",
+    "LocalBackend", "RayBackend", "SweepBackend", "SweepProgress", "Trial", "TrialResult", "TrialState",
     "default_jobs", "latest_metrics", "run_trials", "seed_trials",
 ]

@@ -91,6 +91,12 @@ class TrialResult:
     wall_s: float | None = None
     env_steps: int | None = None
     eval_return: float | None = None
+    attempts: int = 0
+    """How many times the trial was started (a retry after a lost node or process adds one)."""
+    node: str | None = None
+    """Where its latest attempt runs (a remote backend's node; None: this machine)."""
+    note: str | None = None
+    """Why a trial went back to pending (a remote backend's retry), for progress lines."""
 
     @property
     def finished(self) -> bool:
@@ -144,7 +150,7 @@ class SweepBackend(Protocol):
     def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
              fail_fast: bool = False) -> list[TrialResult]:
         """Block until every trial has finished; ``on_progress`` is called after each poll that
-        changed something. ``fail_fast`` cancels the rest at the first failure. Returns
+        changed something (a trial's state, or the best current eval return). ``fail_fast`` cancels the rest at the first failure. Returns
         :meth:`results`."""
 
     def results(self) -> list[TrialResult]:
@@ -179,6 +185,28 @@ def seed_trials(preset: str, overrides: Sequence[str], seeds: Iterable[int], out
                   log=out / f"seed{s}.log" if log else None, name=f"seed {s}") for s in seeds]
 
 
+def _load_prctl() -> Callable[..., int] | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl()  # resolved here, not in the forked child (no dlopen after fork)
+
+
+def die_with_parent() -> None:
+    """``preexec_fn`` of a trial's process: on Linux, SIGKILL it when the process that started
+    it dies (a killed sweep driver or a lost Ray worker leaves no orphan trial still writing
+    its run dir); elsewhere nothing. Only an already-resolved libc call runs in the child."""
+    if _PRCTL is not None:
+        _PRCTL(1, 9)  # PR_SET_PDEATHSIG, SIGKILL
+
+
 def default_jobs() -> int:
     """Half the CPU cores (a taskrl run uses about two: env stepping and XLA)."""
     return max(1, (os.cpu_count() or 2) // 2)
@@ -186,15 +214,22 @@ def default_jobs() -> int:
 
 def run_trials(backend: SweepBackend, trials: Sequence[Trial], fail_fast: bool = False,
                echo: Callable[[str], None] | None = print,
-               on_done: Callable[[TrialResult], None] | None = None) -> list[TrialResult]:
-    """Submit ``trials``, wait, and print a line per state change plus the progress line;
-    ``on_done(result)`` runs as each trial finishes successfully (so a caller's bookkeeping
-    survives the caller being killed later).
+               on_done: Callable[[TrialResult], None] | None = None,
+               on_change: Callable[[TrialResult], None] | None = None) -> list[TrialResult]:
+    """Submit ``trials``, wait, and print a line per state change plus the progress line
+    (counts and the best current eval return) whenever a trial finishes or the best eval
+    return moves; ``on_done(result)`` runs as each trial finishes successfully and
+    ``on_change(result)`` at every state change (so a caller's bookkeeping survives the caller
+    being killed later).
 
     Returns the results; raises nothing for failed trials (check ``state``)."""
     t0 = time.time()
+    best: list[float | None] = [None]
 
     def report(p: SweepProgress) -> None:
+        if on_change is not None:
+            for r in p.changed:
+                on_change(r)
         if on_done is not None:
             for r in p.changed:
                 if r.state is TrialState.DONE:
@@ -202,14 +237,18 @@ def run_trials(backend: SweepBackend, trials: Sequence[Trial], fail_fast: bool =
         if echo is None:
             return
         for r in p.changed:
-            if r.state is TrialState.RUNNING:
-                echo(f"started {r.trial.name}: {' '.join(r.trial.argv()[1:])}")
+            if r.state is TrialState.PENDING and r.note:
+                echo(f"{r.trial.name}: {r.note}")
+            elif r.state is TrialState.RUNNING:
+                where = f" on {r.node}" if r.node else ""
+                echo(f"started {r.trial.name}{where}: {' '.join(r.trial.argv()[1:])}")
             elif r.state is TrialState.DONE:
                 echo(f"{r.trial.name}: done in {r.wall_s:.0f} s")
             elif r.state is TrialState.FAILED:
                 echo(f"{r.trial.name}: FAILED ({r.error})")
-        if any(r.finished for r in p.changed):
+        if any(r.finished for r in p.changed) or p.best_eval_return != best[0]:
             echo(f"[{time.time() - t0:.0f} s] {p.line()}")
+        best[0] = p.best_eval_return
 
     with backend:
         backend.submit(trials)

@@ -18,6 +18,7 @@ from taskrl.sweeps.base import (
     TrialResult,
     TrialState,
     default_jobs,
+    die_with_parent,
     latest_metrics,
 )
 
@@ -77,12 +78,13 @@ class LocalBackend:
 
     def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
              fail_fast: bool = False) -> list[TrialResult]:
-        first, self._fail_fast = True, fail_fast
+        first, self._fail_fast, best = True, fail_fast, None
         while True:
             progress = self.poll()
-            if on_progress is not None and (progress.changed or first):
+            if on_progress is not None and (progress.changed or first
+                                            or progress.best_eval_return != best):
                 on_progress(progress)
-            first = False
+            first, best = False, progress.best_eval_return
             if progress.finished:
                 return self.results()
             time.sleep(self.poll_interval)
@@ -130,6 +132,7 @@ class LocalBackend:
                     stdout=log if log is not None else subprocess.DEVNULL,
                     stderr=subprocess.STDOUT if log is not None else None,
                     env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                    preexec_fn=die_with_parent,  # noqa: PLW1509 - no orphan trial
                 )
             except OSError as exc:
                 if log is not None:
@@ -137,7 +140,7 @@ class LocalBackend:
                 r.state, r.error = TrialState.FAILED, f"could not start: {exc}"
                 self._changed.append(r)
                 continue
-            r.state = TrialState.RUNNING
+            r.state, r.attempts = TrialState.RUNNING, r.attempts + 1
             self._running[trial.name] = _Running(r, proc, time.time(), log)
             self._changed.append(r)
 

@@ -123,5 +123,5 @@ def test_cli_unknown_backend_is_a_one_line_error(tmp_path: Path) -> None:
          "--out", str(tmp_path / "s")], capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "taskrl: error: unknown sweep backend 'nope'; valid: local"]
+        "taskrl: error: unknown sweep backend 'nope'; valid: local, ray"]
     assert not (tmp_path / "s").exists()
