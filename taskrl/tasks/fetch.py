@@ -30,6 +30,7 @@ Neither reward is linear in z, so neither has a ``reward_features`` fast path.
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 from types import ModuleType
 from typing import Any
@@ -46,6 +47,8 @@ TARGET_RANGE = 0.15
 """Half-width of FetchReach's goal box around the initial gripper position."""
 DISTANCE_THRESHOLD = 0.05
 """FetchReach's success distance."""
+_MODELS: dict[str, Any] = {}
+"""Compiled FetchReach MjModel per XML path (copied into each env)."""
 
 
 def _fetch_reach(n_substeps: int) -> Any:
@@ -58,7 +61,27 @@ def _fetch_reach(n_substeps: int) -> Any:
                           "pip install 'gymnasium-robotics==1.4.2'") from exc
     if n_substeps < 1:
         raise TaskRLError(f"Fetch: n_substeps must be >= 1, got {n_substeps}")
-    env = MujocoFetchReachEnv(reward_type="sparse")
+
+    class CachedModelFetchReach(MujocoFetchReachEnv):
+        """FetchReach whose MjModel is a copy of one compiled per process (compiling the
+        XML takes ~0.2 s; an evaluation builds 25 envs)."""
+
+        def _initialize_simulation(self) -> None:
+            import mujoco
+
+            if self.fullpath not in _MODELS:
+                _MODELS[self.fullpath] = mujoco.MjModel.from_xml_path(self.fullpath)
+            self.model = copy.copy(_MODELS[self.fullpath])
+            self.data = mujoco.MjData(self.model)
+            self._model_names = self._utils.MujocoModelNames(self.model)
+            self.model.vis.global_.offwidth = self.width
+            self.model.vis.global_.offheight = self.height
+            self._env_setup(initial_qpos=self.initial_qpos)
+            self.initial_time = self.data.time
+            self.initial_qpos = np.copy(self.data.qpos)
+            self.initial_qvel = np.copy(self.data.qvel)
+
+    env = CachedModelFetchReach(reward_type="sparse")
     if n_substeps != env.n_substeps:
         env.n_substeps = n_substeps
     return env
