@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +20,11 @@ class RunCurve:
     seed: int
     steps: np.ndarray
     returns: np.ndarray
+    config: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    """The run's resolved config (config.yaml)."""
+    evals: tuple[dict[str, Any], ...] = field(default=(), compare=False, repr=False)
+    """The metrics.jsonl rows that hold an evaluation (``eval_return`` and e.g. V-MPO's
+    ``eval/train/success``), in order."""
 
 
 def find_run_dirs(paths: list[Path]) -> list[Path]:
@@ -52,17 +58,24 @@ def load_curves(run_dirs: list[Path]) -> list[RunCurve]:
             seed=int(cfg.get("seed", 0)),
             steps=np.array([r["env_steps"] for r in rows], float),
             returns=np.array([r["eval_return"] for r in rows], float),
+            config=cfg, evals=tuple(rows),
         ))
     return curves
+
+
+def common_grid(steps: list[np.ndarray], values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Curves on the union of their steps, linearly interpolated, up to the end of the shortest
+    (no extrapolation). Returns ``(grid, ys)`` with ys (n_curves, len(grid))."""
+    end = min(s[-1] for s in steps)
+    grid = np.unique(np.concatenate(steps))
+    grid = grid[grid <= end]
+    return grid, np.stack([np.interp(grid, s, v) for s, v in zip(steps, values, strict=True)])
 
 
 def aggregate(curves: list[RunCurve]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std over runs on the union of their eval steps (linear interpolation, no
     extrapolation past the shortest run). Returns ``(steps, mean, std)``."""
-    end = min(c.steps[-1] for c in curves)
-    grid = np.unique(np.concatenate([c.steps for c in curves]))
-    grid = grid[grid <= end]
-    ys = np.stack([np.interp(grid, c.steps, c.returns) for c in curves])
+    grid, ys = common_grid([c.steps for c in curves], [c.returns for c in curves])
     return grid, ys.mean(axis=0), ys.std(axis=0)
 
 
