@@ -26,6 +26,20 @@ class OffPolicyHyperparams:
     """Polyak coefficient of the target networks."""
     lr: float = 3e-3
     """Adam learning rate of every network (and of SAC's temperature)."""
+    rlkit_init: bool = False
+    """Initialise the networks as rlkit (the Generalized Hindsight code) does: hidden weights
+    U(±1/√width), hidden biases 0.1, output layer U(±1e-3) for the SAC policy and U(±3e-3)
+    for Q and the TD3 policy (:class:`taskrl.nets.mlp.MLP`); false: Flax's defaults."""
+    bf16_matmul: bool = False
+    """Compute the network layers in bfloat16 (parameters, optimiser and losses stay float32).
+    On this project's CPU XLA runs bf16 matmuls no faster than float32 (no AMX path;
+    benchmarks/gh_vectorized.py measures it), so it is off by default."""
+
+    def compute_dtype(self) -> Any:
+        """The layers' computation dtype: bfloat16 with ``bf16_matmul``, else None (float32)."""
+        import jax.numpy as jnp
+
+        return jnp.bfloat16 if self.bf16_matmul else None
 
 
 class OffPolicyAgent(Protocol):
@@ -60,6 +74,10 @@ class JittedOffPolicyAgent:
 
     state: Any
     _update_many: Any
+    _policy_out: Any
+    """Jitted ``(actor params, obs, task) -> policy outputs``; :meth:`act_from` makes actions."""
+    _update_many_impl: Any
+    _jit_key: tuple[Any, ...]
     _COMPILED: ClassVar[dict[tuple[Any, ...], tuple[Any, ...]]] = {}
 
     def _shared_jit(self, key: tuple[Any, ...], *fns: Any) -> tuple[Any, ...]:
@@ -67,9 +85,52 @@ class JittedOffPolicyAgent:
         import jax
 
         full = (type(self).__name__, *key)
+        self._jit_key = full
         if full not in JittedOffPolicyAgent._COMPILED:
             JittedOffPolicyAgent._COMPILED[full] = tuple(jax.jit(f) for f in fns)
         return JittedOffPolicyAgent._COMPILED[full]
+
+    def act(self, obs: np.ndarray, task: np.ndarray, rng: np.random.Generator | None = None,
+            deterministic: bool = False) -> np.ndarray:
+        return self.act_from(self._policy_out(self.state.actor, obs, task), rng, deterministic)
+
+    def act_from(self, outputs: Any, rng: np.random.Generator | None = None,
+                 deterministic: bool = False) -> np.ndarray:
+        raise NotImplementedError
+
+    # ---- many seeds in one program (taskrl.trainers.hindsight_vectorized) -------------
+    def group_functions(self) -> tuple[Any, Any]:
+        """Jitted functions over a stack of agent states with a leading seed axis ``S``
+        (thesis 001 Algorithm 3 line 10 for S seeds in one XLA call), shared by every agent
+        with the same settings:
+
+        - ``update(states, batches, active) -> (states, metrics)``: ``jax.vmap`` of
+          ``update_many`` over the seeds; batches ``(S, n_updates, B, ...)``, ``active (S,)``
+          bool (seeds with False keep their state; their batches may be anything finite);
+          metrics ``(S,)`` each;
+        - ``policy_out(actors, obs (S, B, obs_dim), task (S, B, task_dim))``: the policy
+          network's outputs with a leading ``S`` (:meth:`act_from` of each seed's slice)."""
+        import jax
+        import jax.numpy as jnp
+
+        key = (*self._jit_key, "group")
+        if key not in JittedOffPolicyAgent._COMPILED:
+            impl, policy_apply = self._update_many_impl, self._policy_apply
+
+            def update(states: Any, batches: Any, active: Any) -> tuple[Any, Any]:
+                new, metrics = jax.vmap(impl)(states, batches)
+
+                def keep(n: jax.Array, o: jax.Array) -> jax.Array:
+                    return jnp.where(active.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
+
+                return jax.tree_util.tree_map(keep, new, states), metrics
+
+            JittedOffPolicyAgent._COMPILED[key] = (jax.jit(update),
+                                                   jax.jit(jax.vmap(policy_apply)))
+        return JittedOffPolicyAgent._COMPILED[key]  # type: ignore[return-value]
+
+    def _policy_apply(self, actor: Any, obs: Any, task: Any) -> Any:
+        return self.policy.apply(actor, obs, task)  # type: ignore[attr-defined]
 
     def state_leaves(self) -> list[np.ndarray]:
         """The agent state as a flat list of arrays (for checkpoints; no pickle)."""

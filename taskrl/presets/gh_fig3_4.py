@@ -2,6 +2,7 @@
 
 Hyperparameters follow the Generalized Hindsight code (ORIGINALS.md, "SAC settings used").
 The thesis does not give the x-axis budget of Fig 3.4 in text; ``total_steps`` here is ours.
+Evaluation: 500 fixed random tasks (the original evaluated the point envs on random tasks).
 """
 
 from __future__ import annotations
@@ -13,12 +14,12 @@ from taskrl.config import GHConfig
 POINT_TRAJECTORY = GHConfig(
     env="PointTrajectory", hidden=(400, 300), batch_size=128, gamma=0.90, steps_per_loop=75,
     updates_per_loop=100, replay_size=100_000, total_steps=30_000, eval_every=1500,
-    checkpoint_every=3000,
+    checkpoint_every=3000, eval_tasks=500,
 )
 POINT_REACHER = GHConfig(
     env="PointReacher", hidden=(300, 300, 300), batch_size=256, gamma=0.97, steps_per_loop=20,
     updates_per_loop=100, replay_size=2000, total_steps=20_000, eval_every=1000,
-    checkpoint_every=2000,
+    checkpoint_every=2000, eval_tasks=500,
 )
 
 DESCRIPTIONS = {

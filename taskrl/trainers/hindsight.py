@@ -18,12 +18,29 @@ from taskrl.agents.offpolicy import make_offpolicy_agent
 from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays, prefixed, unprefixed
 from taskrl.config import GHConfig
 from taskrl.data import ReplayBuffer, TrajectoryCache
+from taskrl.data.trajectory import Trajectory
 from taskrl.registry import RELABELERS
 from taskrl.relabel import RelabelContext, make_relabeler
 from taskrl.rollout import collect_episode, evaluate_on_tasks
 from taskrl.rollout.env_state import get_env_state, set_env_state
 from taskrl.rollout.episodes import EVAL_SEED
 from taskrl.tasks.registry import make_family
+
+
+def eval_tasks(family: Any, n: int) -> np.ndarray:
+    """The family's fixed evaluation tasks: its own set when ``n`` is 0 (what runs written
+    before the ``eval_tasks`` field used), else ``n`` of them drawn the same way."""
+    if n == 0 or n == family.n_eval_tasks:
+        return family.eval_tasks()
+    own = vars(family).get("n_eval_tasks")
+    family.n_eval_tasks = n  # the family's own rule (e.g. evenly spaced angles) with n tasks
+    try:
+        return family.eval_tasks()
+    finally:
+        if own is None:
+            del family.n_eval_tasks
+        else:
+            family.n_eval_tasks = own
 
 
 class HindsightTrainer:
@@ -45,7 +62,7 @@ class HindsightTrainer:
         self._needs_value = bool(entry.trait("needs_value"))
         self.rng = np.random.default_rng(cfg.seed)
         self.family.reset(seed=cfg.seed)  # the family's own RNG (initial states), checkpointed
-        self.eval_tasks = self.family.eval_tasks()
+        self.eval_tasks = eval_tasks(self.family, cfg.eval_tasks)
         self._eval_envs = [make_family(cfg.env) for _ in self.eval_tasks]
         self.env_steps = 0
         self.loops = 0
@@ -62,39 +79,74 @@ class HindsightTrainer:
         t0 = time.perf_counter()
         trajs, returns, steps = [], [], 0
         while steps < cfg.steps_per_loop:
-            z = self.family.sample_tasks(self.rng, 1)[0]
+            z = self.next_task()
             traj, ret = collect_episode(self.family, self.agent, z, self.rng)
             trajs.append(traj)
             returns.append(ret)
             steps += len(traj)
         t1 = time.perf_counter()
-        relabeled = self.relabeler.select(trajs, self._context())
-        for traj, extra in zip(trajs, relabeled, strict=True):
-            self.buffer.add_trajectory(self.family, traj, [traj.z, *extra])
-            self.cache.add(traj)
+        metrics = self.store(trajs, returns)
         t2 = time.perf_counter()
-        self.env_steps += steps
-        self.episodes += len(trajs)
-        self.loops += 1
-        metrics: dict[str, float] = {"train_return": float(np.mean(returns))}
-        if self.env_steps >= cfg.warmup_steps and cfg.updates_per_loop > 0:
-            idx = self.buffer.sample_indices(self.rng, (cfg.updates_per_loop, cfg.batch_size))
-            metrics.update(self.agent.update_many(self.buffer.gather(idx)))
+        batches = self.sample_batches()
+        if batches is not None:
+            metrics.update(self.agent.update_many(batches))
         t3 = time.perf_counter()
         metrics.update({
             "time/collect_s": t1 - t0, "time/relabel_s": t2 - t1, "time/update_s": t3 - t2,
         })
         return metrics
 
-    def evaluate(self) -> dict[str, Any]:
-        """Return of the deterministic policy on each fixed eval task (envs reseeded first,
-        so an evaluation depends only on the policy)."""
+    # ---- the steps of a loop (also driven, for many seeds at once, by
+    # taskrl.trainers.hindsight_vectorized) -----------------------------------------------
+    def next_task(self) -> np.ndarray:
+        """z ~ T for the next episode (Algorithm 3, line 3), from the run's RNG."""
+        return self.family.sample_tasks(self.rng, 1)[0]
+
+    def store(self, trajs: list[Trajectory], returns: list[float]) -> dict[str, float]:
+        """Relabel (Algorithm 3, line 5), store the original and relabeled copies (lines
+        6-9), count the loop; returns ``train_return`` and the relabeler's diagnostics
+        (``relabel/<key>``, interface 1 of plan 4; non-finite values left out)."""
+        relabeled = self.relabeler.select(trajs, self._context())
+        for traj, extra in zip(trajs, relabeled, strict=True):
+            self.buffer.add_trajectory(self.family, traj, [traj.z, *extra])
+            self.cache.add(traj)
+        self.env_steps += sum(len(t) for t in trajs)
+        self.episodes += len(trajs)
+        self.loops += 1
+        metrics: dict[str, float] = {"train_return": float(np.mean(returns))}
+        diagnostics = getattr(self.relabeler, "diagnostics", None)
+        if callable(diagnostics):
+            for key, value in diagnostics().items():
+                if np.isfinite(value):
+                    metrics[f"relabel/{key}"] = float(value)
+        return metrics
+
+    def sample_batches(self) -> dict[str, np.ndarray] | None:
+        """The minibatches of this loop's updates (Algorithm 3, line 10), ``(updates_per_loop,
+        batch_size, ...)``, or None before ``warmup_steps`` (no RNG draw then)."""
+        cfg = self.config
+        if self.env_steps < cfg.warmup_steps or cfg.updates_per_loop == 0:
+            return None
+        idx = self.buffer.sample_indices(self.rng, (cfg.updates_per_loop, cfg.batch_size))
+        return self.buffer.gather(idx)
+
+    def reset_eval_envs(self) -> None:
+        """Reseed the eval envs, so an evaluation depends only on the policy."""
         for i, env in enumerate(self._eval_envs):
             env.reset(seed=EVAL_SEED + i)
+
+    @staticmethod
+    def eval_result(returns: np.ndarray) -> dict[str, Any]:
+        return {"eval_return": float(np.mean(returns)), "eval_returns": returns.tolist()}
+
+    def evaluate(self) -> dict[str, Any]:
+        """Return of the deterministic policy on each fixed eval task (``eval_tasks`` of them,
+        in lockstep: one batched policy call per step; envs reseeded first)."""
+        self.reset_eval_envs()
         returns = evaluate_on_tasks(
             lambda: make_family(self.config.env), self.agent, self.eval_tasks, self._eval_envs
         )
-        return {"eval_return": float(np.mean(returns)), "eval_returns": returns.tolist()}
+        return self.eval_result(returns)
 
     # ---- checkpoint state -------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:

@@ -38,13 +38,15 @@ class SACAgent(JittedOffPolicyAgent):
         self.obs_dim, self.act_dim, self.task_dim, self.hp = obs_dim, act_dim, task_dim, hp
         self.target_entropy = (-float(act_dim) if hp.target_entropy is None
                                else float(hp.target_entropy))
-        self.policy = Policy(hp.hidden, act_dim)
-        self.q = TwinQ(hp.hidden)
+        dtype = hp.compute_dtype()
+        self.policy = Policy(hp.hidden, act_dim, hp.rlkit_init, dtype)
+        self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
         self.state = self._init_state(seed)
         self._update_many, self._dist, self._value = self._shared_jit(
             (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
             self._value_impl)
+        self._policy_out = self._dist
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> SACState:
@@ -68,8 +70,13 @@ class SACAgent(JittedOffPolicyAgent):
         deterministic: bool = False,
     ) -> np.ndarray:
         """a ~ π(·|s, z), or tanh(mean) when ``deterministic``. ``obs: (B, obs_dim)`` or 1-D."""
-        mean, log_std = self._dist(self.state.actor, obs, task)
-        mean, log_std = np.asarray(mean), np.asarray(log_std)
+        return self.act_from(self._dist(self.state.actor, obs, task), rng, deterministic)
+
+    def act_from(self, outputs: Any, rng: np.random.Generator | None = None,
+                 deterministic: bool = False) -> np.ndarray:
+        """The action from the policy network's ``(mean, log_std)`` (:meth:`act` without the
+        network call; the vectorised trainer computes the outputs of every seed at once)."""
+        mean, log_std = np.asarray(outputs[0]), np.asarray(outputs[1])
         if deterministic:
             return np.tanh(mean)
         if rng is None:

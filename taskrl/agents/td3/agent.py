@@ -39,13 +39,15 @@ class TD3Agent(JittedOffPolicyAgent):
     def __init__(self, obs_dim: int, act_dim: int, task_dim: int, hp: TD3Hyperparams,
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.task_dim, self.hp = obs_dim, act_dim, task_dim, hp
-        self.policy = DeterministicPolicy(hp.hidden, act_dim)
-        self.q = TwinQ(hp.hidden)
+        dtype = hp.compute_dtype()
+        self.policy = DeterministicPolicy(hp.hidden, act_dim, hp.rlkit_init, dtype)
+        self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
         self.state = self._init_state(seed)
         self._update_many, self._act, self._value = self._shared_jit(
             (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
             self._value_impl)
+        self._policy_out = self._act
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> TD3State:
@@ -61,7 +63,13 @@ class TD3Agent(JittedOffPolicyAgent):
     def act(self, obs: np.ndarray, task: np.ndarray, rng: np.random.Generator | None = None,
             deterministic: bool = False) -> np.ndarray:
         """clip(μ(s, z) + N(0, σ_explore²), −1, 1), or μ(s, z) when ``deterministic``."""
-        mu = np.asarray(self._act(self.state.actor, obs, task))
+        return self.act_from(self._act(self.state.actor, obs, task), rng, deterministic)
+
+    def act_from(self, outputs: Any, rng: np.random.Generator | None = None,
+                 deterministic: bool = False) -> np.ndarray:
+        """The action from the policy network's μ(s, z) (:meth:`act` without the network
+        call)."""
+        mu = np.asarray(outputs)
         if deterministic:
             return mu
         if rng is None:

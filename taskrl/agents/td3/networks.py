@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -19,7 +20,11 @@ class DeterministicPolicy(nn.Module):
 
     hidden: Sequence[int]
     act_dim: int
+    rlkit_init: bool = False
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, z: jax.Array) -> jax.Array:
-        return jnp.tanh(MLP(self.hidden, self.act_dim)(concat(obs, z)))
+        # rlkit's TanhMlpPolicy: output layer U(±3e-3).
+        return jnp.tanh(MLP(self.hidden, self.act_dim, rlkit_init=self.rlkit_init,
+                            out_scale=3e-3, dtype=self.dtype)(concat(obs, z)))
