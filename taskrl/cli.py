@@ -1,4 +1,5 @@
-"""``taskrl`` command line: list, train, resume, eval, sweep, report, transfer, skills, check."""
+"""``taskrl`` command line: list, train, resume, eval, sweep, report, transfer, skills, check,
+fidelity."""
 
 from __future__ import annotations
 
@@ -76,8 +77,8 @@ def _cmd_resume(args: argparse.Namespace) -> int:
 
 
 RESULTS_DIR = Path("taskrl-results")
-"""Where the read-only commands (eval, report, transfer, skills) write by default: under the
-current directory, never inside a run directory (``--out`` chooses another place)."""
+"""Where the read-only commands (eval, report, transfer, skills, fidelity) write by default:
+under the current directory, never inside a run directory (``--out`` chooses another place)."""
 
 
 def _default_out(run_dir: str | Path) -> Path:
@@ -178,6 +179,22 @@ def _cmd_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_fidelity(args: argparse.Namespace) -> int:
+    """``taskrl fidelity RUN_DIR``: relabeling fidelity of a hindsight run (thesis 001 Fig 3.7,
+    :mod:`taskrl.analysis.fidelity`); writes ``taskrl-results/<run>/fidelity.{json,md,png}``
+    (or ``--out``), never into the run dir."""
+    from taskrl.analysis.fidelity import DEFAULT_SEED, write_fidelity
+
+    strategies = tuple(s for s in args.strategies.split(",") if s)
+    result = write_fidelity(args.run_dir, args.out or _default_out(args.run_dir),
+                            n_tasks=args.tasks, k=args.candidates, n_cache=args.cache,
+                            strategies=strategies, deterministic=not args.stochastic,
+                            seed=DEFAULT_SEED if args.seed is None else args.seed)
+    print(result.markdown, end="")
+    print(f"figure: {result.png_path}\ntable:  {result.md_path}\ndata:   {result.json_path}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (``taskrl: error: ...``), exit status 2."""
 
@@ -255,6 +272,21 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     sk.add_argument("--out", default=None, help="output dir (default: taskrl-results/<first run>)")
     sk.set_defaults(fn=_cmd_skills)
+
+    fi = sub.add_parser("fidelity", help="relabeling fidelity of a hindsight run: chosen vs "
+                        "generating task weights (thesis 001 Fig 3.7)")
+    fi.add_argument("run_dir")
+    fi.add_argument("--tasks", type=int, default=1000, help="rollouts measured (default 1000)")
+    fi.add_argument("--candidates", type=int, default=100, help="K (default 100)")
+    fi.add_argument("--cache", type=int, default=10,
+                    help="N prior trajectories AIR compares against (default 10)")
+    fi.add_argument("--strategies", default="air,advantage,max_reward,random",
+                    help="comma-separated relabelers (default air,advantage,max_reward,random)")
+    fi.add_argument("--stochastic", action="store_true",
+                    help="roll out the stochastic policy (default: deterministic)")
+    fi.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
+    fi.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
+    fi.set_defaults(fn=_cmd_fidelity)
     return p
 
 
