@@ -282,6 +282,16 @@ class HiPPOConfig(RunConfig, HiPPOHyperparams):
     """Episodes of the deterministic hierarchy (argmax skill, mean action) per evaluation."""
     sampler_workers: int = 0
     """Worker processes stepping the envs (``taskrl.rollout.sampler``); 0 = in-process."""
+    schedule: str = "hippo"
+    """``hippo`` (manager and skills trained together every iteration) or ``mlsh`` (thesis 001
+    §2.6's MLSH comparison: every ``mlsh_period`` iterations a new fixed env configuration and
+    a re-initialised manager, the first ``mlsh_warmup`` iterations of each period manager-only,
+    the rest joint; :mod:`taskrl.trainers.hippo`)."""
+    mlsh_period: int = 60
+    """MLSH: iterations per env configuration (thesis 001: 60, from MLSH's Ant Twowalk)."""
+    mlsh_warmup: int = 20
+    """MLSH: manager-only iterations at the start of each period (thesis 001: 20; then 40
+    joint)."""
 
     def validate(self) -> HiPPOConfig:
         from taskrl.tasks.registry import check_env_name
@@ -294,6 +304,46 @@ class HiPPOConfig(RunConfig, HiPPOHyperparams):
             raise TaskRLError(f"objective={self.objective!r} is unknown; valid: hippo, hiervpg")
         if self.n_envs * self.rollout_length < self.n_minibatches:
             raise TaskRLError("n_envs * rollout_length must be >= n_minibatches")
+        if self.schedule not in ("hippo", "mlsh"):
+            raise TaskRLError(f"schedule={self.schedule!r} is unknown; valid: hippo, mlsh")
+        if self.schedule == "mlsh" and self.mlsh_warmup >= self.mlsh_period:
+            raise TaskRLError(f"need mlsh_warmup < mlsh_period, got {self.mlsh_warmup} and "
+                              f"{self.mlsh_period}")
+        return self
+
+
+@dataclass(frozen=True)
+class DIAYNConfig(HiPPOConfig):
+    """DIAYN skill pre-training (Eysenbach et al. 2019; thesis 001 §2.6 trains the Block skills
+    with it): one skill z ~ p(z) = uniform per episode, the skill network of HiPPO trained with
+    HiPPO's PPO update on the intrinsic reward log q(z|s') − log p(z), a discriminator q(z|s)
+    on the robot's state trained by cross-entropy (:mod:`taskrl.trainers.diayn`). A HiPPO run
+    loads the skills with ``skills_from=<this run dir>``. The manager is unused."""
+
+    algo: str = "diayn"
+    env: str = "SnakeGather:walls=false,n_apples=0,n_bombs=0"
+    """Env name; the wall-free variant of the target env (same robot)."""
+    train_manager: bool = False
+    """Unused by DIAYN (no manager acts)."""
+    disc_hidden: tuple[int, ...] = (64, 64)
+    """Discriminator q(z|s) MLP widths (ReLU)."""
+    disc_lr: float = 1e-3
+    """Adam learning rate of the discriminator."""
+    disc_updates: int = 16
+    """Discriminator Adam steps per iteration (minibatches drawn from the iteration's states)."""
+    disc_batch_size: int = 256
+    """States per discriminator minibatch."""
+    disc_input: str = "robot"
+    """What q(z|s) sees: ``robot`` (the robot-only observation, the first ``robot_obs_dim``
+    entries) or ``com`` (the last two entries: the ground-truth position an env appends with
+    ``com_obs=true``, DIAYN's "x-y prior")."""
+
+    def validate(self) -> DIAYNConfig:
+        super().validate()
+        if self.disc_input not in ("robot", "com"):
+            raise TaskRLError(f"disc_input={self.disc_input!r} is unknown; valid: robot, com")
+        if self.schedule != "hippo":
+            raise TaskRLError("DIAYN has no MLSH schedule; leave schedule=hippo")
         return self
 
 
@@ -305,6 +355,7 @@ def section(config: RunConfig, cls: type) -> Any:
 
 CONFIG_TYPES: dict[str, type[RunConfig]] = {
     "hindsight": GHConfig, "vmpo": VMPOConfig, "ppo": PPOConfig, "hippo": HiPPOConfig,
+    "diayn": DIAYNConfig,
 }
 
 
@@ -371,6 +422,10 @@ FIELD_RANGES: dict[str, Range] = {
     "n_skills": POSITIVE, "p_min": POSITIVE, "p_max": POSITIVE, "manager_hidden": POSITIVE,
     "skill_hidden": POSITIVE, "baseline_hidden": POSITIVE, "robot_obs_dim": NON_NEGATIVE,
 }
+    "mlsh_period": POSITIVE, "mlsh_warmup": NON_NEGATIVE,
+    # DIAYNConfig
+    "disc_hidden": POSITIVE, "disc_lr": POSITIVE, "disc_updates": POSITIVE,
+    "disc_batch_size": POSITIVE,
 """Range of every numeric field of every config, by field name (a name means the same thing
 in every config). String and bool fields need none: their values are checked by type here
 and by the config's ``validate`` (names of envs, agents, cores, ...).

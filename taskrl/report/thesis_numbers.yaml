@@ -73,9 +73,16 @@ thesis_001_fig_3_4:
     max_reward: "Reward relabeling"
     advantage: "Advantage Relabeling"
     air: "AIR (approximate IRL)"
+  # Panels: (a) and (b) are named in the preset docstrings and the caption ("In (a), AIR
+  # learning curve obscures the Advantage learning curve"); (c)-(e) follow the environment
+  # order of Fig 3.3 and §3.5 (PointTrajectory, PointReacher, Fetch, HalfCheetah,
+  # AntDirection), which the caption's "(d) and (e), where we use N = 500 for AIR" fits.
   panels:
     PointTrajectory: "(a)"
     PointReacher: "(b)"
+    Fetch: "(c)"
+    HalfCheetahMultiObjective: "(d)"
+    AntDirection: "(e)"
   claims:
     - "On all tasks, AIR and Advantage Relabeling outperform the baselines in both
       sample-efficiency and asymptotic performance."

@@ -69,3 +69,17 @@ def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     assert rep.returncode == 0, rep.stderr
     assert f"| PointReacher | air | {n_seeds} | 200 |" in rep.stdout
     assert (out / "report" / "PointReacher.png").exists()
+    # the same sweep as one self-contained page (tests/report/test_html.py checks the page)
+    from test_html import row, tables
+
+    page = subprocess.run([sys.executable, "-m", "taskrl.cli", "report", str(out), "--html",
+                           "--out", str(tmp_path / "pages")],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert page.returncode == 0, page.stderr
+    html = tmp_path / "pages" / "sweep.html"
+    assert page.stdout.strip() == f"page: {html}"
+    (final,) = tables(html, "final", "PointReacher")
+    air = row(final, "gh-pointreacher-air")
+    assert (air["seeds"], air["env steps"]) == (str(n_seeds), "200")
+    (trials,) = tables(html, "trials")  # the sweep's own manifest, sweep.json
+    assert [r[1] for r in trials[1:]] == ["done"] * n_seeds
