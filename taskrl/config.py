@@ -405,6 +405,7 @@ FIELD_RANGES: dict[str, Range] = {
     "hidden": POSITIVE, "tau": UNIT_OPEN_LOW, "n_candidates": POSITIVE, "cache_size": POSITIVE,
     "n_relabels": NON_NEGATIVE, "steps_per_loop": POSITIVE, "updates_per_loop": NON_NEGATIVE,
     "replay_size": POSITIVE, "warmup_steps": NON_NEGATIVE, "init_alpha": POSITIVE,
+    "eval_tasks": NON_NEGATIVE,
     "target_entropy": ANY, "policy_noise": NON_NEGATIVE, "noise_clip": NON_NEGATIVE,
     "policy_delay": POSITIVE, "exploration_noise": NON_NEGATIVE,
     # VMPOConfig, V-MPO
@@ -421,11 +422,11 @@ FIELD_RANGES: dict[str, Range] = {
     # HiPPOConfig, HiPPO
     "n_skills": POSITIVE, "p_min": POSITIVE, "p_max": POSITIVE, "manager_hidden": POSITIVE,
     "skill_hidden": POSITIVE, "baseline_hidden": POSITIVE, "robot_obs_dim": NON_NEGATIVE,
-}
     "mlsh_period": POSITIVE, "mlsh_warmup": NON_NEGATIVE,
     # DIAYNConfig
     "disc_hidden": POSITIVE, "disc_lr": POSITIVE, "disc_updates": POSITIVE,
     "disc_batch_size": POSITIVE,
+}
 """Range of every numeric field of every config, by field name (a name means the same thing
 in every config). String and bool fields need none: their values are checked by type here
 and by the config's ``validate`` (names of envs, agents, cores, ...).
@@ -460,7 +461,6 @@ def _type_error(name: str, value: Any, hint: Any) -> str | None:
 
 def check_fields(config: RunConfig) -> None:
     """Validate every field of ``config`` by its declared type and its :data:`FIELD_RANGES`
-    "eval_tasks": NON_NEGATIVE,
     entry (NaN and inf are out of every range); the one place every config class checks its
     fields. Raises a one-line :class:`TaskRLError` naming the field, the value and the rule."""
     hints = typing.get_type_hints(type(config))
