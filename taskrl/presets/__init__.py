@@ -7,6 +7,7 @@ from taskrl.errors import TaskRLError
 from taskrl.presets import (
     gh_fig3_4,
     gh_mujoco,
+    hippo_baselines,
     hippo_fig2_3,
     instructions_fig5_3,
     offpolicy_gym,
@@ -16,7 +17,8 @@ from taskrl.presets import (
 )
 
 PRESETS: dict[str, tuple[RunConfig, str]] = {
-    **gh_fig3_4.presets(), **gh_mujoco.presets(), **hippo_fig2_3.presets(), **vmpo_fig5_1.presets(),
+    **gh_fig3_4.presets(), **gh_mujoco.presets(), **hippo_fig2_3.presets(),
+    **hippo_baselines.presets(), **vmpo_fig5_1.presets(),
     **instructions_fig5_3.presets(), **ppo_gym.presets(), **vmpo_gym.presets(), **offpolicy_gym.presets(),
 }
 

@@ -26,7 +26,12 @@ def make_trainer(config: Any) -> Trainer:
         from taskrl.trainers.hippo import HiPPOTrainer
 
         return HiPPOTrainer(config)
-    raise TaskRLError(f"unknown algo {config.algo!r}; valid: hindsight, vmpo, ppo, hippo")
+    if config.algo == "diayn":
+        from taskrl.trainers.diayn import DIAYNTrainer
+
+        return DIAYNTrainer(config)
+    raise TaskRLError(f"unknown algo {config.algo!r}; valid: hindsight, vmpo, ppo, hippo, "
+                      "diayn")
 
 
 __all__ = ["Trainer", "make_trainer"]

@@ -6,6 +6,17 @@ manager chooses (Algorithm 1, lines 4–5). The schedule for the *next* step is 
 the current one is done, so the rollout's bootstrap value knows whether the next step is a
 decision (see :meth:`taskrl.agents.hippo.agent.HiPPOAgent.bootstrap_value`). Checkpoints hold
 the envs mid-episode, the skill in force and the schedule, so a resumed run continues exactly.
+
+``skills_from=<run dir>`` starts the skills from a HiPPO or DIAYN run's latest checkpoint
+(thesis 001 §2.6, Fig 2.6: pretrained skills, fine-tuned, or fixed with ``train_skills=false``).
+
+``schedule=mlsh`` is the MLSH comparison of thesis 001 §2.6 (Frans et al. 2018, hyperparameters of
+their Ant Twowalk run): at every iteration k with k mod ``mlsh_period`` = 0 (60) a new task
+starts — every env is reset to one new fixed configuration (reset option ``layout_seed``,
+drawn from the run's RNG, kept until the next task) and the manager is re-initialised; in the
+first ``mlsh_warmup`` (20) iterations of each period only the manager learns, in the remaining
+40 manager and skills learn together. Deterministic and resumable (the phase follows from the
+iteration count, the seeds from the checkpointed RNG).
 """
 
 from __future__ import annotations
@@ -64,7 +75,7 @@ class HiPPOTrainer(OnPolicyTrainer):
                                 space.shape[0], hyperparams_from_config(cfg), seed=cfg.seed)
         if cfg.skills_from:
             try:
-                self.agent.load_skills(load_skill_params(Path(cfg.skills_from)))
+                self.agent.load_skills(*load_pretrained_skills(Path(cfg.skills_from), cfg.seed))
             except ValueError as exc:
                 raise TaskRLError(f"skills_from={cfg.skills_from}: skill network shapes differ "
                                   f"({exc}); use the same robot, n_skills and skill_hidden") from exc
@@ -111,10 +122,33 @@ class HiPPOTrainer(OnPolicyTrainer):
             self.obs, nxt.time_remaining, nxt.decision, self.z)
         return rollout, finished
 
+    def _mlsh_new_task(self) -> None:
+        """MLSH: one new fixed env configuration for every env, fresh episodes and schedule, a
+        re-initialised manager (module docstring)."""
+        cfg = self.config
+        layout, manager_seed = (int(x) for x in self.rng.integers(2**31, size=2))
+        self.agent.reset_manager(manager_seed)
+        seeds = [int(x) for x in self.rng.integers(2**31, size=cfg.n_envs)]
+        self.obs = self.sampler.reset(seeds, [{"layout_seed": layout}] * cfg.n_envs)
+        self.commitment.reset(np.ones(cfg.n_envs, bool))
+        self.z = np.zeros(cfg.n_envs, np.int32)
+        self.next_step = self.commitment.step()
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
+        phase: dict[str, float] = {}
+        train_skills = None
+        if cfg.schedule == "mlsh":
+            k = self.loops % cfg.mlsh_period
+            if k == 0:
+                self._mlsh_new_task()
+            train_skills = None if k >= cfg.mlsh_warmup else False
+            phase = {"mlsh_joint": float(k >= cfg.mlsh_warmup),
+                     "mlsh_task": float(self.loops // cfg.mlsh_period)}
         rollout, finished = self.collect_rollout()
-        metrics = self.agent.update(rollout)
+        metrics = (self.agent.update(rollout) if train_skills is None
+                   else self.agent.update(rollout, train_skills=train_skills))
+        metrics.update(phase)
         self.env_steps += cfg.rollout_length * cfg.n_envs
         self.loops += 1
         if finished:
@@ -172,15 +206,40 @@ def _usage_entropy(z: np.ndarray, n: int) -> float:
     return float(-(p * np.log(p)).sum())
 
 
+def resolve_run_dir(path: Path, seed: int | None = None) -> Path:
+    """``path`` if it is a run directory (has ``config.yaml``); else a run directory inside it
+    (``runs/<preset>`` as ``taskrl train`` lays them out, ``seed<s>-<timestamp>``): the latest
+    of seed ``seed`` if there is one, else the last by name. So a preset names its skills'
+    source by preset (``skills_from=runs/diayn-hopperblock``) and seed s fine-tunes the skills
+    of pre-training seed s."""
+    if (path / "config.yaml").exists():
+        return path
+    runs = sorted(p for p in path.glob("*") if (p / "config.yaml").exists()) if (
+        path.is_dir()) else []
+    if not runs:
+        hint = f"; train one first: taskrl train {path.name}" if path.parent.name == "runs" else ""
+        raise TaskRLError(f"skills_from={path} is no run directory and holds none{hint}")
+    same_seed = [p for p in runs if p.name.startswith(f"seed{seed}-")]
+    return (same_seed or runs)[-1]
+
+
 def load_skill_params(run_dir: Path) -> Any:
-    """The skill parameters of the latest checkpoint of the HiPPO run in ``run_dir``
+    """The skill parameters of the latest checkpoint of the HiPPO (or DIAYN) run in ``run_dir``
     (pretrained skills; the run may be on another env with the same robot)."""
+    return load_pretrained_skills(run_dir)[0]
+
+
+def load_pretrained_skills(run_dir: Path, seed: int | None = None) -> tuple[Any, Any]:
+    """``(skill parameters, observation normaliser state)`` of the latest checkpoint of the
+    HiPPO or DIAYN run in ``run_dir`` (:meth:`HiPPOAgent.load_skills` takes both)."""
     from taskrl.checkpoint import list_checkpoints, load_checkpoint
     from taskrl.run import load_config
 
+    run_dir = resolve_run_dir(run_dir, seed)
     source = load_config(run_dir)
     if not isinstance(source, HiPPOConfig):
-        raise TaskRLError(f"skills_from={run_dir} is a {source.algo} run; it must be a hippo run")
+        raise TaskRLError(f"skills_from={run_dir} is a {source.algo} run; it must be a hippo or "
+                          "diayn run")
     ckpts = list_checkpoints(run_dir / "checkpoints")
     if not ckpts:
         raise TaskRLError(f"skills_from={run_dir} has no checkpoint; train it first")
@@ -191,4 +250,4 @@ def load_skill_params(run_dir: Path) -> Any:
     env.close()
     arrays, _ = load_checkpoint(ckpts[-1])
     agent.load_state_leaves([arrays[k] for k in sorted(k for k in arrays if k.startswith("agent/"))])
-    return agent.state.skills
+    return agent.state.skills, agent.state.obs_norm

@@ -12,11 +12,11 @@ import pytest
 
 from taskrl.config import HiPPOConfig
 from taskrl.errors import TaskRLError
-from taskrl.presets import PRESETS, get_preset
+from taskrl.presets import PRESETS, get_preset, hippo_fig2_3
 from taskrl.run import Run, read_metrics
 from taskrl.trainers.hippo import HiPPOTrainer
 
-HIPPO_QUICK = [n for n, (c, _) in PRESETS.items()
+HIPPO_QUICK = [n for n, (c, _) in hippo_fig2_3.presets().items()
                if isinstance(c, HiPPOConfig) and n.endswith("-quick")]
 # Every variant (code path) on Snake Gather and the default variant on every env: the
 # remaining combinations differ from these only in data (≈ 6 s of compiling each).

@@ -17,7 +17,10 @@ ablation) the baseline is b(s), a state-only MLP on the same inputs without z.
 
 Skills can be frozen (``train_skills=False``: manager-only training, Fig 2.6) and the manager
 too (``train_manager=False``); :meth:`HiPPOAgent.load_skills` copies pretrained skill
-parameters in.
+parameters in (with the normaliser statistics of the robot part they were trained with).
+``update(rollout, train_skills=False)`` freezes the skills for one update whatever the settings
+and :meth:`HiPPOAgent.reset_manager` re-initialises the manager: MLSH's schedule (thesis 001
+§2.6, :mod:`taskrl.trainers.hippo`).
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ class HiPPOAgent:
         self._act = jax.jit(self._act_impl)
         self._values = jax.jit(self._values_impl)
         self._update = jax.jit(self._update_impl)
+        self._update_frozen = jax.jit(lambda st, r: self._update_impl(st, r, freeze_skills=True))
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> HiPPOState:
@@ -109,10 +113,31 @@ class HiPPOAgent:
     def load_state_leaves(self, leaves: list[np.ndarray]) -> None:
         self.state = state_from_leaves(self.state, leaves)
 
-    def load_skills(self, skill_params: Any) -> None:
-        """Replace the skill network's parameters (pretrained skills); shapes must match."""
+    def load_skills(self, skill_params: Any, robot_norm: ObsNormState | None = None) -> None:
+        """Replace the skill network's parameters (pretrained skills); shapes must match.
+
+        ``robot_norm``: the normaliser statistics the skills were trained with (of at least
+        ``robot_obs_dim`` entries); its first ``robot_obs_dim`` means / variances replace this
+        agent's, so the pretrained skills see their inputs standardised as in training. The
+        sample count stays this agent's (0 for a new agent): the first update then takes this
+        env's own statistics."""
         self.state = self.state._replace(
             skills=state_from_leaves(self.state.skills, state_to_leaves(skill_params)))
+        if robot_norm is not None and self.hp.normalize_obs:
+            r, norm = self.robot_obs_dim, self.state.obs_norm
+            self.state = self.state._replace(obs_norm=norm._replace(
+                mean=norm.mean.at[:r].set(jnp.asarray(robot_norm.mean)[:r]),
+                var=norm.var.at[:r].set(jnp.asarray(robot_norm.var)[:r])))
+
+    def reset_manager(self, seed: int) -> None:
+        """Re-initialise the manager's parameters (from ``seed``) and its Adam moments (MLSH
+        starts a new master policy for every new task); skills and baseline keep theirs."""
+        o, t = jnp.zeros((1, self.obs_dim)), jnp.zeros((1,))
+        manager = self.manager.init(jax.random.PRNGKey(seed), o, t)
+        adam, *rest = self.state.opt_state
+        fresh = self.opt.init((manager, self.state.skills, self.state.baseline))[0]
+        adam = adam._replace(mu=(fresh.mu[0], *adam.mu[1:]), nu=(fresh.nu[0], *adam.nu[1:]))
+        self.state = self.state._replace(manager=manager, opt_state=(adam, *rest))
 
     # ---- networks ---------------------------------------------------------------------
     def _norm(self, norm: ObsNormState, obs: jax.Array) -> jax.Array:
@@ -179,10 +204,15 @@ class HiPPOAgent:
         return np.asarray(self._values(self.state, obs, time_remaining, decision, z_cur))
 
     # ---- learning ---------------------------------------------------------------------
-    def update(self, rollout: dict[str, np.ndarray]) -> dict[str, float]:
+    def update(self, rollout: dict[str, np.ndarray],
+               train_skills: bool | None = None) -> dict[str, float]:
         """All ``n_epochs`` × ``n_minibatches`` steps on ``rollout`` in one jitted call
-        (thesis 001 Algorithm 2, line 7); returns metrics averaged over the steps."""
-        self.state, metrics = self._update(self.state, rollout)
+        (thesis 001 Algorithm 2, line 7); returns metrics averaged over the steps.
+        ``train_skills=False`` freezes the skills for this update (MLSH's warm-up) even if the
+        settings train them; None follows the settings."""
+        frozen = train_skills is False and self.hp.train_skills
+        update = self._update_frozen if frozen else self._update
+        self.state, metrics = update(self.state, rollout)
         return {k: float(v) for k, v in metrics.items()}
 
     def _final_values(self, state: HiPPOState, rollout: dict[str, jax.Array]) -> jax.Array:
@@ -202,8 +232,10 @@ class HiPPOAgent:
                                    flat(~goes_on), flat(rollout["z"]).astype(jnp.int32))
         return values.reshape(shape)
 
-    def _update_impl(self, state: HiPPOState, rollout: dict[str, jax.Array]):
+    def _update_impl(self, state: HiPPOState, rollout: dict[str, jax.Array],
+                     freeze_skills: bool = False):
         hp = self.hp
+        train_skills = hp.train_skills and not freeze_skills
         rewards = rollout["rewards"]
         if "truncated" in rollout:  # time limits: r_t + γ b(final_obs_t, z_t), done stays 1
             rewards = bootstrap_truncated_rewards(rewards, rollout["truncated"],
@@ -250,13 +282,22 @@ class HiPPOAgent:
             g_m, g_s, g_b = grads
             zeros = lambda g: jax.tree_util.tree_map(jnp.zeros_like, g)
             return (g_m if hp.train_manager else zeros(g_m),
-                    g_s if hp.train_skills else zeros(g_s), g_b)
+                    g_s if train_skills else zeros(g_s), g_b)
 
         key, k_epochs = jax.random.split(state.key)
         params0 = (state.manager, state.skills, state.baseline)
         params, opt_state, info = minibatch_epochs(
             loss_fn, self.opt, params0, state.opt_state, flat, k_epochs, hp.n_epochs, n_mb,
             grad_mask=grad_mask)
+        if freeze_skills and hp.train_skills:
+            # Zero gradients alone would still move skills whose Adam moments are non-zero
+            # (after joint iterations): keep their parameters and moments as they were.
+            params = (params[0], state.skills, params[2])
+            adam, *rest = opt_state
+            old = state.opt_state[0]
+            adam = adam._replace(mu=(adam.mu[0], old.mu[1], adam.mu[2]),
+                                 nu=(adam.nu[0], old.nu[1], adam.nu[2]))
+            opt_state = (adam, *rest)
         metrics = jax.tree_util.tree_map(jnp.mean, info)
         metrics.update({
             "adv_mean_raw": jnp.mean(adv), "target_mean": jnp.mean(targets),

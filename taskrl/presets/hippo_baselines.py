@@ -1,0 +1,94 @@
+"""Thesis 001 Fig 2.5–2.7 (HiPPO chapter, §2.6): pretrained skills, fine-tuning vs fixed skills,
+MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfCheetah Block.
+
+* ``diayn-<env>``: DIAYN pre-training of 6 skills in the wall-free variant of the env
+  (``walls=false``; Gather also without objects). The thesis trains its Block skills this way;
+  its Gather skills came from an SNN (Florensa et al. 2017), not built here: the Gather presets
+  use DIAYN skills instead.
+* ``hippo-finetune-<env>`` (Fig 2.6): HiPPO fine-tunes the skills of the newest
+  ``runs/diayn-<env>`` run of the same seed (``skills_from``; override it with a run dir) on the
+  env with the centre-of-mass velocity penalty (``com_velocity_penalty``);
+  ``hippo-fixedskills-<env>``: the same with ``train_skills=false`` (a manager trained with PPO
+  over fixed skills).
+* ``mlsh-<env>`` (Fig 2.5): HiPPO's networks under MLSH's schedule (``schedule=mlsh``: a new
+  env configuration and manager every 60 iterations, 20 manager-only, 40 joint);
+  ``mlsh-finetune-<env>`` (Fig 2.6) the same from the DIAYN skills with the penalty.
+
+Budgets: the ``hippo-*`` presets' (:mod:`taskrl.presets.hippo_fig2_3`; ``-quick``: 8 envs × 256
+steps per iteration, 200k env steps). DIAYN's pre-training budget is not in the thesis: 500
+iterations of the env's batch (``-quick``: 200k env steps). The penalty coefficient is not in the
+thesis either: :data:`VELOCITY_PENALTY` per unit of centre-of-mass speed per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from taskrl.config import DIAYNConfig, HiPPOConfig, RunConfig
+from taskrl.presets.hippo_fig2_3 import ENVS, QUICK_GATHER_STEPS
+
+VELOCITY_PENALTY = 1e-3
+"""Reward lost per unit of centre-of-mass speed per step in the Fig 2.6 envs (our choice)."""
+
+DIAYN_ITERATIONS = 500
+"""Iterations of DIAYN pre-training at the full budget (our choice)."""
+
+
+def _env(base: str, horizon: int | None, **options: object) -> str:
+    opts = dict(options)
+    if horizon is not None:
+        opts["max_episode_steps" if "Gather" in base else "horizon"] = horizon
+    text = ",".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}"
+                    for k, v in opts.items())
+    return f"{base}:{text}" if text else base
+
+
+def wall_free(base: str, horizon: int | None) -> str:
+    """The wall-free pre-training variant of ``base`` (Gather: no objects either)."""
+    extra = {"n_apples": 0, "n_bombs": 0} if "Gather" in base else {}
+    return _env(base, horizon, walls=False, **extra)
+
+
+def penalised(base: str, horizon: int | None) -> str:
+    """``base`` with the Fig 2.6 centre-of-mass velocity penalty."""
+    return _env(base, horizon, com_velocity_penalty=VELOCITY_PENALTY)
+
+
+def presets() -> dict[str, tuple[RunConfig, str]]:
+    out: dict[str, tuple[RunConfig, str]] = {}
+
+    def add(cfg: RunConfig, what: str) -> None:
+        out[cfg.preset] = (cfg, what)
+
+    for key, (env, n_envs, horizon, iters) in ENVS.items():
+        budgets = {
+            "": {"n_envs": n_envs, "rollout_length": horizon,
+                 "total_steps": n_envs * horizon * iters, "eval_every": n_envs * horizon * 20,
+                 "checkpoint_every": n_envs * horizon * 10},
+            "-quick": {"n_envs": 8, "rollout_length": 256, "total_steps": 200_000,
+                       "eval_every": 20_480, "checkpoint_every": 40_960},
+        }
+        for suffix, budget in budgets.items():
+            quick = suffix == "-quick"
+            h = (QUICK_GATHER_STEPS if "Gather" in env else None) if quick else horizon
+            what = "200k env steps" if quick else "original budget"
+            diayn = f"diayn-{key}{suffix}"
+            diayn_budget = budget if quick else {
+                **budget, "total_steps": n_envs * horizon * DIAYN_ITERATIONS}
+            length = "200k env steps" if quick else f"{DIAYN_ITERATIONS} iterations"
+            add(DIAYNConfig(preset=diayn, env=wall_free(env, h), **diayn_budget),
+                f"DIAYN: 6 skills for {env} in its wall-free variant ({length})")
+            fine = HiPPOConfig(preset=f"hippo-finetune-{key}{suffix}", env=penalised(env, h),
+                               skills_from=f"runs/{diayn}", **budget)
+            add(fine, f"Fig 2.6: HiPPO fine-tunes the {diayn} skills on {env} with the "
+                      f"velocity penalty, {what}")
+            add(replace(fine, preset=f"hippo-fixedskills-{key}{suffix}", train_skills=False),
+                f"Fig 2.6: PPO manager over the fixed {diayn} skills on {env} with the velocity "
+                f"penalty, {what}")
+            add(HiPPOConfig(preset=f"mlsh-{key}{suffix}", env=_env(env, h), schedule="mlsh",
+                            **budget),
+                f"Fig 2.5: MLSH schedule (60 / 20 warm-up / 40 joint) on {env}, {what}")
+            add(replace(fine, preset=f"mlsh-finetune-{key}{suffix}", schedule="mlsh"),
+                f"Fig 2.6: MLSH schedule from the {diayn} skills on {env} with the velocity "
+                f"penalty, {what}")
+    return out

@@ -1,0 +1,114 @@
+"""DIAYN skill pre-training (taskrl/trainers/diayn.py) and loading its skills into HiPPO
+(``skills_from``; thesis 001 §2.6, Fig 2.6)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import jax
+import numpy as np
+import pytest
+
+from taskrl.config import DIAYNConfig, HiPPOConfig
+from taskrl.errors import TaskRLError
+from taskrl.presets import PRESETS, get_preset
+from taskrl.run import Run, read_metrics
+from taskrl.trainers.diayn import DIAYNTrainer
+from taskrl.trainers.hippo import HiPPOTrainer
+
+TOY = DIAYNConfig(env="PointMass:horizon=30", n_skills=4, n_envs=8, rollout_length=60,
+                  n_epochs=4, n_minibatches=4, gamma=0.99, disc_updates=16,
+                  disc_batch_size=128, total_steps=30 * 480, eval_every=30 * 480,
+                  checkpoint_every=30 * 480, eval_episodes=1, seed=0)
+
+
+def _leaves(tree) -> list[np.ndarray]:
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """A DIAYN run of 30 iterations on the point mass in runs/diayn-toy/seed0-<stamp>."""
+    root = tmp_path_factory.mktemp("diayn") / "runs" / "diayn-toy"
+    cfg = replace(TOY, preset="diayn-toy").validate()
+    untrained = DIAYNTrainer(cfg).evaluate()
+    result = Run.create(cfg, root / "seed0-20260101-000000").train(progress=False)
+    return root, result, untrained
+
+
+def test_point_mass_skills_become_distinguishable(toy_run) -> None:
+    """Chance is 1/4: the untrained skills sit near it, the trained ones are told apart."""
+    _, result, untrained = toy_run
+    assert untrained["eval_disc_accuracy"] < 0.5
+    trained = Run.resume(result.run_dir).trainer.evaluate()
+    assert trained["eval_disc_accuracy"] > 0.8
+    # intrinsic return per 30-step episode: log q + log 4 ≤ log 4 ≈ 1.39 per step
+    assert trained["eval_return"] > 0.5 * 30 * np.log(4)
+    rows = read_metrics(result.run_dir)
+    assert rows[-1]["disc_rollout_accuracy"] > 0.6
+
+
+def test_hippo_loads_diayn_skills_and_their_normaliser(toy_run) -> None:
+    root, result, _ = toy_run
+    source = Run.resume(result.run_dir).trainer
+    target_cfg = HiPPOConfig(env="PointMass:horizon=30,reward=dense", n_skills=4, n_envs=2,
+                             rollout_length=16, n_minibatches=2, n_epochs=1, seed=0,
+                             skills_from=str(root)).validate()  # the preset folder resolves
+    target = HiPPOTrainer(target_cfg)
+    for a, b in zip(_leaves(source.agent.state.skills), _leaves(target.agent.state.skills),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    r = target.agent.robot_obs_dim
+    np.testing.assert_array_equal(np.asarray(target.agent.state.obs_norm.mean[:r]),
+                                  np.asarray(source.agent.state.obs_norm.mean[:r]))
+    assert float(target.agent.state.obs_norm.count) == 0.0
+    # the manager is the new run's own (not the DIAYN run's unused one)
+    fresh = HiPPOTrainer(replace(target_cfg, skills_from=""))
+    for a, b in zip(_leaves(fresh.agent.state.manager), _leaves(target.agent.state.manager),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    # fixed skills stay the DIAYN ones through manager-only training
+    frozen = HiPPOTrainer(replace(target_cfg, train_skills=False))
+    frozen.train_loop()
+    for a, b in zip(_leaves(source.agent.state.skills), _leaves(frozen.agent.state.skills),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(TaskRLError, match="holds none; train one first"):
+        HiPPOTrainer(replace(target_cfg, skills_from=str(root.parent / "diayn-nothing")))
+
+
+def test_resume_matches_uninterrupted_run(full_and_resumed, resumed_metrics) -> None:
+    cfg = replace(TOY, n_envs=2, rollout_length=16, n_epochs=1, n_minibatches=2,
+                  total_steps=128, eval_every=64, checkpoint_every=64, disc_updates=2,
+                  disc_batch_size=8, env="PointMass:horizon=10").validate()
+    full, resumed = full_and_resumed(cfg)
+    resumed.train(progress=False)
+    assert resumed_metrics(resumed.run_dir) == resumed_metrics(full.run_dir)
+
+
+def test_fig2_6_presets() -> None:
+    for key in ("snakegather", "antgather", "hopperblock", "halfcheetahblock"):
+        for suffix in ("", "-quick"):
+            diayn = get_preset(f"diayn-{key}{suffix}")
+            assert isinstance(diayn, DIAYNConfig) and diayn.n_skills == 6
+            assert "walls=false" in diayn.env
+            fine = get_preset(f"hippo-finetune-{key}{suffix}")
+            fixed = get_preset(f"hippo-fixedskills-{key}{suffix}")
+            assert fine.skills_from == fixed.skills_from == f"runs/diayn-{key}{suffix}"
+            assert "com_velocity_penalty=" in fine.env and fine.env == fixed.env
+            assert fine.train_skills and not fixed.train_skills
+            assert get_preset(f"mlsh-{key}{suffix}").schedule == "mlsh"
+            assert get_preset(f"mlsh-finetune-{key}{suffix}").skills_from == fine.skills_from
+    assert "diayn-hopperblock-quick" in PRESETS
+
+
+def test_diayn_preset_runs_on_a_mujoco_robot(tmp_path) -> None:
+    cfg = replace(get_preset("diayn-hopperblock-quick"), env="HopperBlock:walls=false,horizon=20",
+                  n_envs=2, rollout_length=16, n_epochs=1, n_minibatches=2, total_steps=32,
+                  eval_every=32, checkpoint_every=32, eval_episodes=1, n_skills=2).validate()
+    result = Run.create(cfg, tmp_path / "r").train(progress=False)
+    assert np.isfinite(result.final_eval_return)
+    row = read_metrics(result.run_dir)[-1]
+    assert 0.0 <= row["eval/eval_disc_accuracy"] <= 1.0
+    with pytest.raises(TaskRLError, match="disc_input"):
+        replace(cfg, disc_input="xyz").validate()
