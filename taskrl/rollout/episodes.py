@@ -52,6 +52,7 @@ def run_episodes(
     envs: SharedMemorySampler | Sequence[gym.Env], policy: EpisodePolicy,
     n_episodes: int | None = None, seeds: Sequence[int | None] | None = None,
     options: Sequence[ResetOptions] | None = None, keep_transitions: bool = False,
+    pass_alive: bool = False,
 ) -> Episodes:
     """Play ``n_episodes`` episodes (default: one per env) in lockstep waves.
 
@@ -59,6 +60,8 @@ def run_episodes(
     (default None: the env's own RNG continues) and ``options[k]``; envs without an episode in
     the last wave are not stepped. A sampler should be built with ``autoreset=False``; an env
     list is stepped in this process. Actions are clipped to the action space's bounds.
+    ``pass_alive``: the policy is called as ``policy(obs, first, alive)`` with ``alive (N,)``
+    marking the envs stepped this time (the other rows of its actions are ignored).
     """
     sampler = envs if isinstance(envs, SharedMemorySampler) else SharedMemorySampler.from_envs(
         list(envs), autoreset=False)
@@ -84,7 +87,8 @@ def run_episodes(
         rows: list[dict[str, list]] = [{"obs": [], "actions": [], "rewards": [], "next_obs": [],
                                         "terminated": []} for _ in ks]
         while alive.any():
-            actions = np.asarray(policy(obs, first), space.dtype)
+            out = policy(obs, first, alive.copy()) if pass_alive else policy(obs, first)
+            actions = np.asarray(out, space.dtype)
             res = sampler.step(actions, low, high, active=alive)
             for i in np.flatnonzero(alive):
                 k = ks[i]
@@ -127,13 +131,40 @@ def collect_episode(
     except NonFiniteEnvError as exc:  # name the task vector, which a task id does not
         raise NonFiniteEnvError(f"{exc} on task z={np.round(z, 4).tolist()}") from None
     assert ep.transitions is not None
-    t = ep.transitions[0]
-    traj = Trajectory(
+    return _trajectory(ep.transitions[0], z), float(ep.returns[0])
+
+
+def _trajectory(t: dict[str, np.ndarray], z: np.ndarray) -> Trajectory:
+    return Trajectory(
         obs=t["obs"].astype(np.float32), actions=t["actions"].astype(np.float32),
         next_obs=t["next_obs"].astype(np.float32), terminated=t["terminated"].astype(bool), z=z,
         rewards=t["rewards"].astype(np.float32),
     )
-    return traj, float(ep.returns[0])
+
+
+BatchPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``policy(obs (N, obs_dim) float32, alive (N,) bool) -> actions (N, act_dim)``: one call for
+N envs; only the rows of ``alive`` envs are used (a policy drawing exploration noise should
+draw it for those rows only)."""
+
+
+def collect_episodes(envs: Sequence[TaskFamily], policy: BatchPolicy,
+                     zs: Sequence[np.ndarray]) -> list[tuple[Trajectory, float]]:
+    """One episode on each env in lockstep, env ``i`` on task ``zs[i]`` (thesis 001
+    Algorithm 3 lines 3-4 for several runs at once: the vectorised hindsight trainer steps one
+    env per seed). Each episode is what :func:`collect_episode` gives for the same env state
+    and actions. Returns ``(trajectory, return)`` per env."""
+    zs = [np.asarray(z, np.float32) for z in zs]
+    try:
+        ep = run_episodes(list(envs), lambda obs, first, alive: policy(obs, alive),
+                          options=[{"task": z} for z in zs], keep_transitions=True,
+                          pass_alive=True)
+    except NonFiniteEnvError as exc:
+        tasks = [np.round(z, 4).tolist() for z in zs]
+        raise NonFiniteEnvError(f"{exc} (tasks z of the envs: {tasks})") from None
+    assert ep.transitions is not None
+    return [(_trajectory(t, z), float(r))
+            for t, z, r in zip(ep.transitions, zs, ep.returns, strict=True)]
 
 
 def evaluate_on_tasks(

@@ -1,0 +1,116 @@
+"""Seeds of the hindsight trainer vectorised in one program (issue 15 item 1): each seed equals
+its single run to float tolerance, the group resumes exactly, every seed's directory is an
+ordinary run directory, and bad groups are one-line errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from taskrl.config import GHConfig
+from taskrl.errors import TaskRLError
+from taskrl.run import Run, read_metrics
+from taskrl.trainers.hindsight_vectorized import resume_vectorized, run_vectorized
+
+TINY = GHConfig(env="PointReacher", hidden=(16, 16), n_candidates=8, cache_size=4,
+                steps_per_loop=20, updates_per_loop=2, batch_size=16, replay_size=500,
+                warmup_steps=20, total_steps=80, eval_every=40, checkpoint_every=40,
+                eval_tasks=30, relabeler="air")
+SEEDS = [0, 3]
+
+
+def rows(run_dir: Path) -> list[dict]:
+    return [{k: v for k, v in r.items() if not k.startswith("time/")}
+            for r in read_metrics(run_dir)]
+
+
+def evals(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "eval" / "evals.jsonl").read_text().splitlines()]
+
+
+def assert_rows_close(a: list[dict], b: list[dict]) -> None:
+    assert len(a) == len(b) and len(a) > 0
+    for ra, rb in zip(a, b, strict=True):
+        assert set(ra) == set(rb)
+        for key in ra:
+            np.testing.assert_allclose(ra[key], rb[key], rtol=1e-4, atol=1e-5, err_msg=key)
+
+
+@pytest.fixture(scope="module")
+def group(tmp_path_factory) -> tuple[Path, list[Path]]:
+    root = tmp_path_factory.mktemp("vec")
+    return root, run_vectorized(TINY, SEEDS, root / "sweep")
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_each_seed_matches_its_single_run(group, tmp_path, index) -> None:
+    _, dirs = group
+    seed = SEEDS[index]
+    assert dirs[index].name == f"seed{seed}"
+    single = Run.create(replace(TINY, seed=seed), tmp_path / "single")
+    single.train(progress=False)
+    got, want = rows(dirs[index]), rows(single.run_dir)
+    assert_rows_close(got, want)
+    assert any("q_loss" in r for r in got)
+    for ea, eb in zip(evals(dirs[index]), evals(single.run_dir), strict=True):
+        np.testing.assert_allclose(ea["eval_returns"], eb["eval_returns"], rtol=1e-4, atol=1e-5)
+        assert len(ea["eval_returns"]) == TINY.eval_tasks
+    # The seeds differ from each other (the stacked states are not one seed repeated).
+    assert rows(dirs[0])[-1]["q_loss"] != rows(dirs[1])[-1]["q_loss"]
+
+
+def test_td3_seed_matches_its_single_run(tmp_path) -> None:
+    cfg = replace(TINY, agent="td3", relabeler="her", total_steps=60, eval_every=60,
+                  checkpoint_every=60)
+    dirs = run_vectorized(cfg, [1, 2], tmp_path / "sweep")
+    single = Run.create(replace(cfg, seed=2), tmp_path / "single")
+    single.train(progress=False)
+    assert_rows_close(rows(dirs[1]), rows(single.run_dir))
+
+
+def test_group_resume_is_exact(group, tmp_path) -> None:
+    """Trained to the first checkpoint, given the full run's config and resumed: the same rows
+    as the uninterrupted group. Seed 0 is first resumed alone (a group of one), so when the
+    pair is resumed seed 0 is done and seed 3 goes on alone inside the two-seed program."""
+    _, full = group
+    part = run_vectorized(replace(TINY, total_steps=TINY.checkpoint_every), SEEDS,
+                          tmp_path / "part")
+    for d in part:
+        (d / "config.yaml").write_text(yaml.safe_dump(
+            replace(TINY, seed=int(d.name[4:])).to_dict(), sort_keys=False))
+    resume_vectorized(part[:1])
+    assert rows(part[0]) == rows(full[0])
+    resume_vectorized(part)
+    for a, b in zip(part, full, strict=True):
+        assert rows(a) == rows(b)
+
+
+def test_each_seed_dir_is_an_ordinary_run(group, tmp_path) -> None:
+    _, dirs = group
+    d = tmp_path / "copy"
+    shutil.copytree(dirs[1], d)
+    opened = Run.open(d)  # what `taskrl eval` does
+    last = read_metrics(d)[-1]["eval_return"]
+    assert opened.trainer.evaluate()["eval_return"] == pytest.approx(last, rel=1e-5, abs=1e-6)
+    (d / "config.yaml").write_text(yaml.safe_dump(
+        replace(TINY, seed=SEEDS[1], total_steps=100).to_dict(), sort_keys=False))
+    run = Run.resume(d)  # what `taskrl resume` does: the seed goes on as a single run
+    run.train(progress=False)
+    assert read_metrics(d)[-1]["env_steps"] == 100
+
+
+def test_bad_groups_are_one_line_errors(group, tmp_path) -> None:
+    root, _ = group
+    with pytest.raises(TaskRLError, match="distinct seeds"):
+        run_vectorized(TINY, [1, 1], tmp_path / "a")
+    with pytest.raises(TaskRLError, match="hindsight presets only"):
+        run_vectorized("ppo-snakegather-quick", [0], tmp_path / "b")
+    with pytest.raises(TaskRLError, match="another config"):
+        run_vectorized(TINY, SEEDS, root / "sweep", {"lr": 1e-4})
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
