@@ -17,7 +17,6 @@ import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import pytest
 import yaml
 
 from taskrl.presets import get_preset
@@ -124,13 +123,3 @@ def build_fake_sweep(base: Path) -> FakeSweep:
               for p, dirs in gather.items() if p.startswith("hippo") for d in dirs]
     (extra / "skill_diversity.json").write_text(json.dumps(skills))
     return FakeSweep(root, extra, gather)
-
-
-@pytest.fixture(scope="session")
-def fake_sweep(tmp_path_factory: pytest.TempPathFactory) -> FakeSweep:
-    """The fake sweep with its page written once (``taskrl report ... --html``'s function)."""
-    from taskrl.report.html import write_html_reports
-
-    sweep = build_fake_sweep(tmp_path_factory.mktemp("report"))
-    (sweep.html,) = write_html_reports([sweep.root], sweep.root.parent / "out", [sweep.extra])
-    return sweep

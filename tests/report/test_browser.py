@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import FakeSweep
+from fake_sweeps import FakeSweep
 
 CHROMIUM = next((p for p in (shutil.which("chromium"), shutil.which("chromium-browser"),
                              "/usr/lib/chromium/chromium") if p and os.path.exists(p)), None)

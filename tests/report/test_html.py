@@ -9,7 +9,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
-from conftest import FakeSweep, build_fake_sweep
+from fake_sweeps import FakeSweep, build_fake_sweep
 
 from taskrl.cli import main
 from taskrl.errors import TaskRLError
