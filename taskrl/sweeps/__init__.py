@@ -1,9 +1,11 @@
 """Sweeps: many ordinary taskrl runs behind a :class:`~taskrl.sweeps.base.SweepBackend`.
 
 ``taskrl sweep --backend NAME`` and the benchmarks make a backend through the registry,
-``taskrl.registry.SWEEP_BACKENDS.make(name, jobs=...)``. Adding a backend (e.g. Ray, issue 13)
-is one module with a class that follows :class:`~taskrl.sweeps.base.SweepBackend` plus one
-``SWEEP_BACKENDS.register`` line here.
+``taskrl.registry.SWEEP_BACKENDS.make(name, jobs=...)``: ``local``
+(:mod:`taskrl.sweeps.local`) and ``ray`` (:mod:`taskrl.sweeps.ray_backend`, the ``[ray]`` extra).
+Adding a backend is one module with a class that follows
+:class:`~taskrl.sweeps.base.SweepBackend` plus one ``SWEEP_BACKENDS.register`` line here. The
+``taskrl sweep`` command (grid × seeds, manifest, ``--resume``) is :mod:`taskrl.sweeps.command`.
 """
 
 from __future__ import annotations

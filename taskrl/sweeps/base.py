@@ -3,7 +3,7 @@
 A *trial* is one ordinary taskrl run — ``taskrl train PRESET key=value ... --run-dir DIR`` (or
 ``taskrl resume DIR``) — so every trial's run directory is a normal run directory that
 ``taskrl report`` / :func:`taskrl.run.read_metrics` read. A :class:`SweepBackend` decides where
-and how many trials run at once (local processes today; a Ray cluster later, issue 13); callers
+and how many trials run at once (local processes, or Ray actors on a cluster); callers
 only ``submit`` trials, ``poll`` / ``wait`` for progress (pending / running / done / failed, best
 current eval return) and read ``results``.
 

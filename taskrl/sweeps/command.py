@@ -104,6 +104,9 @@ def run_sweep(args: argparse.Namespace) -> int:
     if plan.vectorize:
         return _run_vectorized(plan)
     backend = _make_backend(plan.backend, args)
+    connect = getattr(backend, "connect", None)
+    if connect is not None and trials:
+        connect()  # a cluster that refuses us: the error before anything is written
     plan.write()
 
     def on_change(r: TrialResult) -> None:

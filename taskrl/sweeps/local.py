@@ -125,7 +125,7 @@ class LocalBackend:
             log = None
             if trial.log is not None:
                 trial.log.parent.mkdir(parents=True, exist_ok=True)
-                log = open(trial.log, "w")  # noqa: SIM115 — closed when the trial is reaped
+                log = open(trial.log, "a")  # noqa: SIM115 — closed when reaped; a resume appends
             try:
                 proc = subprocess.Popen(
                     trial.argv(self.python), stdin=subprocess.DEVNULL,

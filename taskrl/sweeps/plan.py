@@ -85,7 +85,7 @@ def parse_grid(items: Sequence[str]) -> dict[str, list[str]]:
 
 
 def _safe(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.=+-]+", "-", text).strip("-") or "x"
+    return re.sub(r"[^A-Za-z0-9._=+-]+", "-", text).strip("-") or "x"
 
 
 def trial_name(params: dict[str, str], seed: int) -> str:

@@ -258,7 +258,9 @@ class RayBackend:
         self._fail_fast = False
 
     # ---- connection ---------------------------------------------------------------------
-    def _connect(self) -> None:
+    def connect(self) -> None:
+        """Connect to (or start) Ray now; ``submit`` does it otherwise. A cluster that refuses
+        the connection (token) or cannot be reached is a one-line :class:`TaskRLError`."""
         if self._ray is not None:
             return
         ray = import_ray()
@@ -277,14 +279,15 @@ class RayBackend:
                 try:
                     ray.init(address=self.address, **kwargs)
                 except Exception as exc:  # noqa: BLE001 - Ray raises many kinds; all one line
-                    detail = _last_line(str(exc)) or _last_line(err.read_text())
+                    detail = (_last_line(str(exc)) or _last_line(err.read_text()))
+                    detail = detail.split(". ")[0].removeprefix("RPC error: ")
                     err.unlink(missing_ok=True)
                     if isinstance(exc, getattr(ray.exceptions, "AuthenticationError", ())):
                         raise TaskRLError(
-                            f"Ray cluster {where} refused the connection: its authentication "
-                            f"token is missing or wrong ({detail}); put the cluster's token "
-                            "(`ray get-auth-token` on its head node) in the file "
-                            "RAY_AUTH_TOKEN_PATH names, or in ~/.ray/auth_token") from None
+                            f"Ray cluster {where} refused the connection: authentication token "
+                            f"missing or wrong ({detail}); put the cluster's token (`ray "
+                            "get-auth-token` on its head node) in the file RAY_AUTH_TOKEN_PATH "
+                            "names, or in ~/.ray/auth_token") from None
                     raise TaskRLError(f"cannot connect to {where}: {type(exc).__name__}: "
                                       f"{detail}; check --address and that the cluster is up"
                                       ) from None
@@ -312,7 +315,7 @@ class RayBackend:
             self._results[trial.name] = result
             self._attempt_trial[trial.name] = trial
             self._pending.append(result)
-        self._connect()
+        self.connect()
         self._start_queued()
 
     def poll(self) -> SweepProgress:

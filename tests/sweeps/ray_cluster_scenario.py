@@ -1,0 +1,135 @@
+"""A two-node Ray cluster on 127.0.0.1, a 4-trial sweep, the worker node killed mid-sweep.
+
+Run by tests/sweeps/test_ray_backend.py *inside a loopback-only network namespace*
+(``unshare -n`` + ``ip link set lo up``: Ray then has no other interface to advertise), as
+``python ray_cluster_scenario.py WORK_DIR TRIAL_ARGS...``. Token authentication stays on: the
+cluster's token is the random one in the file ``RAY_AUTH_TOKEN_PATH`` names (set by the test).
+
+Steps (each recorded in WORK_DIR/scenario.json for the test to check):
+
+1. head node + worker node (``ray.cluster_utils.Cluster``), one CPU each, no dashboard;
+2. ``taskrl sweep --backend ray --address`` with a wrong token, and with none: must fail;
+3. ``taskrl sweep quickstart TRIAL_ARGS --seeds 4 --backend ray --address ADDR`` (the CLI is
+   the driver); once the trial running on the worker node has a checkpoint at home, the worker
+   node is killed (``remove_node``, not graceful) and a fresh node added;
+4. wait for the sweep, list processes still running from the scratch dirs, stop the cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def _processes(marker: str) -> list[str]:
+    """Command lines of live processes that mention ``marker`` (a scratch dir, a port)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmd and int(pid) != os.getpid():
+            found.append(f"{pid}: {cmd[:200]}")
+    return found
+
+
+def _manifest(sweep: Path) -> dict | None:
+    try:
+        return json.loads((sweep / "sweep.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def main() -> None:
+    work = Path(sys.argv[1])
+    trial_args = sys.argv[2:]
+    scratch = work / "scratch"
+    os.environ["TASKRL_RAY_SCRATCH"] = str(scratch)
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    out: dict = {"steps": []}
+    t0 = time.time()
+
+    import ray
+    from ray.cluster_utils import Cluster
+
+    node_args = {"num_cpus": 1, "object_store_memory": 80 * 2**20}
+    cluster = Cluster(initialize_head=True,
+                      head_node_args={**node_args, "include_dashboard": False})
+    try:
+        worker = cluster.add_node(**node_args)
+        cluster.wait_for_nodes()
+        out["cluster_up_s"] = time.time() - t0
+        out["address"] = cluster.address
+        ray.init(address=cluster.address, log_to_driver=False, logging_level="ERROR")
+        out["nodes"] = [n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"]]
+        ray.shutdown()
+        cli = [sys.executable, "-m", "taskrl.cli", "sweep", "quickstart", *trial_args,
+               "--backend", "ray", "--address", cluster.address]
+
+        # 2. wrong token, no token
+        bad = work / "wrong_token"
+        bad.write_text(secrets.token_hex(32))
+        env_wrong = {**os.environ, "RAY_AUTH_TOKEN_PATH": str(bad)}
+        env_none = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN_PATH"}
+        env_none["HOME"] = str(work / "empty_home")  # no ~/.ray/auth_token either
+        for name, env in (("wrong_token", env_wrong), ("no_token", env_none)):
+            p = subprocess.run([*cli, "--seeds", "1", "--out", str(work / f"{name}_sweep")],
+                               env=env,
+                               capture_output=True, text=True, timeout=180, check=False)
+            out[name] = {"returncode": p.returncode, "stderr": p.stderr,
+                         "sweep_dir_exists": (work / f"{name}_sweep").exists()}
+
+        # 3. the sweep, and the worker node killed under it
+        sweep = work / "sweep"
+        log = open(work / "sweep.out", "w")  # noqa: SIM115 - closed below
+        proc = subprocess.Popen([*cli, "--seeds", "4", "--cpus-per-trial", "1", "--out",
+                                 str(sweep)], stdout=log, stderr=subprocess.STDOUT)
+        worker_id = worker.node_id[:8]
+        deadline = time.time() + 300
+        killed = None
+        while proc.poll() is None and time.time() < deadline and killed is None:
+            time.sleep(0.3)
+            m = _manifest(sweep)
+            for t in (m or {}).get("trials", []):
+                on_worker = t["state"] == "running" and (t.get("node") or "").endswith(
+                    "/" + worker_id)
+                ckpts = sorted((sweep / t["name"] / "checkpoints").glob("ckpt_*.npz"))
+                if on_worker and ckpts:
+                    killed = {"trial": t["name"], "home_checkpoints": [c.name for c in ckpts],
+                              "at_s": time.time() - t0}
+                    break
+        if killed is not None:
+            cluster.remove_node(worker, allow_graceful=False)
+            killed["removed_at_s"] = time.time() - t0
+            cluster.add_node(**node_args)  # a fresh node joins mid-sweep
+        out["killed"] = killed
+        try:
+            proc.wait(timeout=max(10.0, deadline - time.time()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+        out["sweep"] = {"returncode": proc.returncode,
+                        "output": (work / "sweep.out").read_text()[-6000:]}
+        time.sleep(2.0)  # a killed trial's process gets its SIGKILL from its dead parent
+        out["leftover_processes"] = _processes(str(scratch))
+    finally:
+        address = cluster.address
+        cluster.shutdown()
+        time.sleep(1.0)
+        port = address.rsplit(":", 1)[-1]
+        out["leftover_ray"] = _processes(f"={port}") + _processes(address)
+        out["total_s"] = time.time() - t0
+        (work / "scenario.json").write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

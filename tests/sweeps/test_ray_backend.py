@@ -1,0 +1,162 @@
+"""The Ray backend against real Ray: a local Ray (results home, failures, a killed trial
+process retried), and a two-node cluster on loopback that loses its worker node mid-sweep."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from sweep_helpers import TRIAL, comparable, scratch_processes, unshare_problem
+
+from taskrl.sweeps import RayBackend, Trial, TrialState, run_trials
+
+ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra "
+                          "(pip install -e '.[ray]')")
+
+SCENARIO = Path(__file__).with_name("ray_cluster_scenario.py")
+
+
+@pytest.fixture(scope="module")
+def local_ray(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """One small local Ray (2 CPUs, no dashboard) for this module's backends, which find it
+    initialised and leave it running; its trial scratch dirs under the returned path."""
+    scratch = tmp_path_factory.mktemp("ray-scratch")
+    old = os.environ.get("TASKRL_RAY_SCRATCH")
+    os.environ["TASKRL_RAY_SCRATCH"] = str(scratch)  # inherited by the workers
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20,
+             log_to_driver=False, logging_level="ERROR")
+    try:
+        yield scratch
+    finally:
+        ray.shutdown()
+        if old is None:
+            os.environ.pop("TASKRL_RAY_SCRATCH", None)
+        else:
+            os.environ["TASKRL_RAY_SCRATCH"] = old
+
+
+def _py(code: str, *args: str) -> tuple[str, ...]:
+    return (sys.executable, "-c", code, *args)
+
+
+def test_results_come_home_and_failures_are_not_retried(tmp_path: Path, local_ray: Path) -> None:
+    """A trial's run dir is written on the worker's scratch dir and synced into the sweep dir;
+    a trial that exits with an error fails once (no retry), its output in its log."""
+    write = ("import pathlib, sys; d = pathlib.Path(sys.argv[1]); (d / 'eval').mkdir(parents="
+             "True); (d / 'eval' / 'x.txt').write_text('hello'); print('wrote', d)")
+    trials = [
+        Trial(tmp_path / "ok", command=_py(write, str(tmp_path / "ok")), log=tmp_path / "ok.log",
+              name="ok"),
+        Trial(tmp_path / "bad", command=_py("import sys; print('boom'); sys.exit(3)"),
+              log=tmp_path / "bad.log", name="bad"),
+    ]
+    lines: list[str] = []
+    results = run_trials(RayBackend(poll_interval=0.2), trials, echo=lines.append)
+    by = {r.trial.name: r for r in results}
+    assert by["ok"].state is TrialState.DONE and by["ok"].attempts == 1
+    assert (tmp_path / "ok" / "eval" / "x.txt").read_text() == "hello"
+    written = re.search(r"wrote (\S+)", (tmp_path / "ok.log").read_text())
+    assert written and not written.group(1).startswith(str(tmp_path))  # ran elsewhere
+    assert written.group(1).startswith(str(local_ray))
+    assert by["bad"].state is TrialState.FAILED and by["bad"].attempts == 1
+    assert by["bad"].returncode == 3 and "exit code 3" in by["bad"].error
+    assert "boom" in (tmp_path / "bad.log").read_text()
+    assert any(line.startswith("started ok on ") for line in lines)
+    assert not list(local_ray.glob("taskrl-trial-*")), "scratch dirs are removed"
+
+
+@pytest.mark.slow
+def test_killed_trial_process_resumes_to_the_uninterrupted_metrics(
+        tmp_path: Path, local_ray: Path, references: Path) -> None:
+    """SIGKILL the run's process once a checkpoint is home: the trial is retried as `taskrl
+    resume` from that checkpoint and ends with the same metrics as an uninterrupted run."""
+    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
+                  log=tmp_path / "seed0.log", name="seed0")
+    backend = RayBackend(jobs=1, poll_interval=0.3)
+    killed = False
+    with backend:
+        backend.submit([trial])
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            p = backend.poll()
+            if p.finished:
+                break
+            if not killed and list((tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
+                procs = [ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]
+                if procs:
+                    os.kill(int(procs[0].split(":")[0]), signal.SIGKILL)
+                    killed = True
+            time.sleep(0.2)
+        result = backend.results()[0]
+    assert killed
+    assert result.state is TrialState.DONE, (result.error, trial.log.read_text()[-3000:])
+    assert result.attempts == 2
+    log = trial.log.read_text()
+    assert "killed by signal 9" in log
+    step = int(re.search(r"resuming \S+ at env step (\d+)", log).group(1))
+    assert step >= 100  # from a checkpoint, not from scratch
+    assert comparable(tmp_path / "seed0") == comparable(references / "seed0")
+
+
+@pytest.mark.slow
+def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path) -> None:
+    """ray_cluster_scenario.py in a loopback-only network namespace: a head and a worker node
+    with token authentication; wrong / missing token are one-line errors; a 4-trial `taskrl
+    sweep --backend ray --address` survives the worker node being killed mid-trial, and every
+    trial ends with the metrics of an uninterrupted run of its seed."""
+    why = unshare_problem()
+    if why:
+        pytest.skip(why)
+    token = tmp_path / "token"
+    token.write_text(secrets.token_hex(32))
+    work = tmp_path / "work"
+    work.mkdir()
+    env = {**os.environ, "RAY_AUTH_TOKEN_PATH": str(token)}
+    env.pop("RAY_AUTH_MODE", None)  # token authentication: Ray 2.61's default
+    proc = subprocess.run(
+        ["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$0" "$@"', sys.executable,
+         str(SCENARIO), str(work), *TRIAL], env=env, capture_output=True, text=True,
+        timeout=600, check=False)
+    assert (work / "scenario.json").exists(), proc.stderr[-3000:]
+    out = json.loads((work / "scenario.json").read_text())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert out["nodes"] == ["127.0.0.1", "127.0.0.1"]
+    for case in ("wrong_token", "no_token"):
+        c = out[case]
+        lines = c["stderr"].strip().splitlines()
+        assert c["returncode"] == 2 and len(lines) == 1, c
+        assert lines[0].startswith(f"taskrl: error: Ray cluster {out['address']} refused the "
+                                   "connection: authentication token missing or wrong"), c
+        assert not c["sweep_dir_exists"]
+    assert out["killed"] is not None, out["sweep"]["output"][-3000:]
+    assert out["sweep"]["returncode"] == 0, out["sweep"]["output"][-3000:]
+    assert out["leftover_processes"] == [] and out["leftover_ray"] == []
+
+    sweep = work / "sweep"
+    manifest = json.loads((sweep / "sweep.json").read_text())
+    by = {t["name"]: t for t in manifest["trials"]}
+    assert sorted(by) == [f"seed{s}" for s in range(4)]
+    assert all(t["state"] == "done" for t in by.values()), by
+    victim = out["killed"]["trial"]
+    assert by[victim]["attempts"] == 2
+    log = (sweep / f"{victim}.log").read_text()
+    assert "lost its Ray worker" in log
+    step = int(re.search(r"resuming \S+ at env step (\d+)", log).group(1))
+    assert step >= 100  # resumed from the checkpoint that had come home
+    for s in range(4):
+        run = sweep / f"seed{s}"
+        for name in ("config.yaml", "metrics.jsonl", "eval/evals.jsonl", "curve.png"):
+            assert (run / name).is_file(), (run, name)
+        assert list((run / "tb").glob("events.out.tfevents.*"))
+        assert [p.name for p in sorted((run / "checkpoints").glob("*.npz"))] == [
+            "ckpt_0000000300.npz", "ckpt_0000000400.npz"]
+        assert comparable(run) == comparable(references / f"seed{s}"), f"seed{s}"
