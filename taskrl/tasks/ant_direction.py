@@ -14,9 +14,13 @@ finite difference of the torso position, which is not in the observation) and th
 forces of ``next_obs``. The episode terminates when the torso height qpos[2] leaves [0.2, 1]
 (or the state is non-finite), as Ant-v5 does.
 
-The reward is not linear in z (the indicator), so there is no ``reward_features`` fast path;
-:meth:`AntDirection.reward_parts` splits it into the z-dependent speed term and the
-z-independent rest for relabelers that want to cache the latter.
+The reward is not linear in z (the indicator), so there is no ``reward_features`` fast path.
+Compact-input fast path (for relabelers; same contract on every family of issue 12):
+``reward_inputs(obs, action, next_obs, xp) -> (..., 3)`` = ``[v_x, v_y, rest]`` with ``rest`` the
+z-independent part (alive bonus − control − contact costs), and
+``reward_from_inputs(inputs, z, xp) -> (...)``; ``reward`` is defined as their composition. Scoring
+K candidates over N cached trajectories from the cached ``(N, T, 3)`` inputs instead of the
+105-d observations is ~15x faster here (XLA re-reads the strided observations once per candidate).
 """
 
 from __future__ import annotations
@@ -60,25 +64,31 @@ class AntDirection(MujocoTaskFamily):
         return (-math.pi + 2 * math.pi * k / self.n_eval_tasks).astype(np.float32)[:, None]
 
     @staticmethod
-    def reward_parts(obs: Array, action: Array, next_obs: Array, z: Array,
-                     xp: ModuleType = np) -> tuple[Array, Array]:
-        """(speed term under θ, z-independent rest), each broadcast over the batch shape."""
+    def reward_inputs(obs: Array, action: Array, next_obs: Array, xp: ModuleType = np) -> Array:
+        """``[v_x, v_y, rest]`` of each step, ``(..., 3)``: the torso velocity of ``next_obs`` and
+        the z-independent part ``1 − 0.5‖a‖² − 0.5e-3 Σ clip(contact, −1, 1)²``."""
         v = next_obs[..., AntDirection.VEL]
-        speed = xp.sqrt(xp.sum(v * v, axis=-1))
-        theta = z[..., 0]
-        along = v[..., 0] * xp.cos(theta) + v[..., 1] * xp.sin(theta)
-        # cos∠(v, u) > cos 15°  ⇔  v·u > cos 15° ‖v‖ (false for v = 0)
-        direction = xp.where(along > _COS_15 * speed, speed, 0.0)
         contact = xp.clip(next_obs[..., AntDirection.CONTACT], -1.0, 1.0)
         rest = (AntDirection.ALIVE_BONUS
                 - AntDirection.CTRL_COST * xp.sum(action * action, axis=-1)
                 - AntDirection.CONTACT_COST * xp.sum(contact * contact, axis=-1))
-        return direction, rest
+        vx, vy, rest = xp.broadcast_arrays(v[..., 0], v[..., 1], rest)
+        return xp.stack([vx, vy, rest], axis=-1)
+
+    @staticmethod
+    def reward_from_inputs(inputs: Array, z: Array, xp: ModuleType = np) -> Array:
+        """r = ‖v‖ · 1[cos∠(v, (cos θ, sin θ)) > cos 15°] + rest from :meth:`reward_inputs`."""
+        vx, vy, rest = inputs[..., 0], inputs[..., 1], inputs[..., 2]
+        speed = xp.sqrt(vx * vx + vy * vy)
+        theta = z[..., 0]
+        along = vx * xp.cos(theta) + vy * xp.sin(theta)
+        # cos∠(v, u) > cos 15°  ⇔  v·u > cos 15° ‖v‖ (false for v = 0)
+        return xp.where(along > _COS_15 * speed, speed, 0.0) + rest
 
     @staticmethod
     def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
-        direction, rest = AntDirection.reward_parts(obs, action, next_obs, z, xp)
-        return direction + rest
+        return AntDirection.reward_from_inputs(
+            AntDirection.reward_inputs(obs, action, next_obs, xp), z, xp)
 
     @staticmethod
     def terminal(next_obs: Array, xp: ModuleType = np) -> Array:

@@ -24,7 +24,10 @@ noise. The HER goal part is z[2:5] (``goal_slice``), achieved by grip_pos.
 z = goal xyz, r = −1[‖p − g‖ > 0.05] (FetchReach-v4's sparse reward, so the same MDP that
 Stable-Baselines3 trains on with ``HerReplayBuffer``; benchmarks/her_vs_sb3.py). Goal part z[0:3].
 
-Neither reward is linear in z, so neither has a ``reward_features`` fast path.
+Neither reward is linear in z, so neither has a ``reward_features`` fast path; both have the
+compact-input path of every issue-12 family: ``reward_inputs(obs, action, next_obs, xp) ->
+(..., F)`` (z-independent per-step inputs: grip_pos and ‖a[:3]‖ for Fetch, F = 4; grip_pos for
+FetchReachGoal, F = 3) and ``reward_from_inputs(inputs, z, xp)``, whose composition is ``reward``.
 """
 
 from __future__ import annotations
@@ -135,14 +138,28 @@ class FetchEnergySafety(_FetchFamily):
                               axis=1).astype(np.float32)
 
     @staticmethod
-    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
-        w0, w1, w2 = PointReacher.weights(z, xp)
+    def reward_inputs(obs: Array, action: Array, next_obs: Array, xp: ModuleType = np) -> Array:
+        """``[grip_pos of next_obs (3), ‖a[:3]‖]``, ``(..., 4)`` (z-independent)."""
         p = next_obs[..., 0:3]
+        energy = xp.linalg.norm(action[..., 0:3], axis=-1)
+        shape = xp.broadcast_shapes(p.shape[:-1], energy.shape)
+        return xp.concatenate([xp.broadcast_to(p, (*shape, 3)),
+                               xp.broadcast_to(energy, shape)[..., None]], axis=-1)
+
+    @staticmethod
+    def reward_from_inputs(inputs: Array, z: Array, xp: ModuleType = np) -> Array:
+        w0, w1, w2 = PointReacher.weights(z, xp)
+        p = inputs[..., 0:3]
         d_goal = xp.sum((p - z[..., 2:5]) ** 2, axis=-1)
         goal_term = xp.exp(-d_goal / FetchEnergySafety.GOAL_SCALE**2)
-        energy_term = -xp.linalg.norm(action[..., 0:3], axis=-1)
+        energy_term = -inputs[..., 3]
         safety_term = xp.log10(xp.linalg.norm(p - z[..., 5:8], axis=-1) + 0.01) / 5
         return w0 * goal_term + w1 * energy_term + w2 * safety_term
+
+    @staticmethod
+    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
+        return FetchEnergySafety.reward_from_inputs(
+            FetchEnergySafety.reward_inputs(obs, action, next_obs, xp), z, xp)
 
 
 class FetchReachGoal(_FetchFamily):
@@ -158,9 +175,19 @@ class FetchReachGoal(_FetchFamily):
         return self._sample_points(rng, n).astype(np.float32)
 
     @staticmethod
-    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
-        d = xp.linalg.norm(next_obs[..., 0:3] - z, axis=-1)
+    def reward_inputs(obs: Array, action: Array, next_obs: Array, xp: ModuleType = np) -> Array:
+        """grip_pos of ``next_obs``, ``(..., 3)``."""
+        return next_obs[..., 0:3]
+
+    @staticmethod
+    def reward_from_inputs(inputs: Array, z: Array, xp: ModuleType = np) -> Array:
+        d = xp.linalg.norm(inputs - z, axis=-1)
         return -(d > DISTANCE_THRESHOLD).astype(xp.float32)
+
+    @staticmethod
+    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
+        return FetchReachGoal.reward_from_inputs(
+            FetchReachGoal.reward_inputs(obs, action, next_obs, xp), z, xp)
 
     @staticmethod
     def success(next_obs: Array, z: Array, xp: ModuleType = np) -> Array:

@@ -32,6 +32,10 @@ in z expose ``reward_features(obs, action, next_obs, xp) -> (..., F)`` and
 ``reward_weights(z, xp) -> (..., F)`` with ``reward == (features * weights).sum(-1)``; here
 F = 4 and the weights are z itself. The features do not depend on z, so a relabeler can compute
 them once per trajectory and score K candidates with one matrix product.
+
+Compact-input path (every family of issue 12, linear or not): ``reward_inputs(obs, action,
+next_obs, xp) -> (..., F)`` (z-independent, per step) and ``reward_from_inputs(inputs, z, xp)``
+with ``reward == reward_from_inputs(reward_inputs(...), z)``; here the inputs are φ.
 """
 
 from __future__ import annotations
@@ -150,6 +154,17 @@ class HalfCheetahMultiObjective(MujocoTaskFamily):
     def reward_weights(z: Array, xp: ModuleType = np) -> Array:
         """The weights on :meth:`reward_features`: z itself, ``(..., 4)``."""
         return z
+
+    @staticmethod
+    def reward_inputs(obs: Array, action: Array, next_obs: Array, xp: ModuleType = np) -> Array:
+        """Compact z-independent per-step inputs of the reward (every issue-12 family has
+        them): here the features φ, ``(..., 4)``."""
+        return HalfCheetahMultiObjective.reward_features(obs, action, next_obs, xp)
+
+    @staticmethod
+    def reward_from_inputs(inputs: Array, z: Array, xp: ModuleType = np) -> Array:
+        """r = z · φ from :meth:`reward_inputs`."""
+        return xp.sum(inputs * z, axis=-1)
 
     @staticmethod
     def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:

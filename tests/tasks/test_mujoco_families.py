@@ -92,6 +92,20 @@ def test_reward_broadcasts_over_tasks_and_trajectories(rollouts, name: str) -> N
                                                              ro["next_obs"], tasks[k]))
 
 
+@pytest.mark.parametrize("name", FAMILIES)
+@pytest.mark.parametrize("xp", [np, jnp], ids=["numpy", "jax"])
+def test_compact_reward_inputs_give_the_reward(rollouts, name: str, xp) -> None:
+    ro = rollouts[name]
+    fam = type(make_family(name))
+    tasks = xp.asarray(make_family(name).sample_tasks(np.random.default_rng(4), 6))
+    obs, act, nxt = (xp.asarray(ro[k])[None] for k in ("obs", "actions", "next_obs"))
+    inputs = fam.reward_inputs(obs, act, nxt, xp)
+    assert inputs.shape[:-1] == (1, len(ro["rewards"]))
+    np.testing.assert_allclose(np.asarray(fam.reward_from_inputs(inputs, tasks[:, None], xp)),
+                               np.asarray(fam.reward(obs, act, nxt, tasks[:, None], xp)),
+                               rtol=1e-5, atol=1e-6)
+
+
 def test_halfcheetah_reward_is_linear_in_z(rollouts) -> None:
     ro = rollouts["HalfCheetahMultiObjective"]
     f = HalfCheetahMultiObjective
