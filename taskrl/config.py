@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from taskrl.agents.hippo.hyperparams import HiPPOHyperparams
+from taskrl.agents.option_critic.hyperparams import OptionCriticHyperparams
 from taskrl.agents.ppo.hyperparams import PPOHyperparams
 from taskrl.agents.sac.hyperparams import SACHyperparams
 from taskrl.agents.td3.hyperparams import TD3Hyperparams
@@ -347,6 +348,34 @@ class DIAYNConfig(HiPPOConfig):
         return self
 
 
+@dataclass(frozen=True)
+class OptionCriticConfig(RunConfig, OptionCriticHyperparams):
+    """Option-Critic for continuous actions (Bacon et al. 2017), the thesis 001 §2.6 baseline
+    (Fig 2.5 / 2.6); the agent's settings are the fields of
+    :class:`taskrl.agents.option_critic.hyperparams.OptionCriticHyperparams`."""
+
+    algo: str = "option_critic"
+    env: str = "SnakeGather"
+    """Env name (``taskrl.tasks.registry``)."""
+    n_envs: int = 8
+    """Environments stepped together (one batched action selection per step)."""
+    rollout_length: int = 32
+    """T: steps per env per update (the n of the n-step returns)."""
+    eval_episodes: int = 2
+    """Episodes of the deterministic agent per evaluation."""
+    sampler_workers: int = 0
+    """Worker processes stepping the envs (``taskrl.rollout.sampler``); 0 = in-process."""
+
+    def validate(self) -> OptionCriticConfig:
+        from taskrl.tasks.registry import check_env_name
+
+        super().validate()
+        check_env_name(self.env)
+        if self.n_envs * self.rollout_length < self.n_minibatches:
+            raise TaskRLError("n_envs * rollout_length must be >= n_minibatches")
+        return self
+
+
 def section(config: RunConfig, cls: type) -> Any:
     """An instance of the dataclass ``cls`` (e.g. an agent's hyperparameters) with every field
     taken from ``config``, which inherits them."""
@@ -355,7 +384,7 @@ def section(config: RunConfig, cls: type) -> Any:
 
 CONFIG_TYPES: dict[str, type[RunConfig]] = {
     "hindsight": GHConfig, "vmpo": VMPOConfig, "ppo": PPOConfig, "hippo": HiPPOConfig,
-    "diayn": DIAYNConfig,
+    "diayn": DIAYNConfig, "option_critic": OptionCriticConfig,
 }
 
 
@@ -426,6 +455,9 @@ FIELD_RANGES: dict[str, Range] = {
     # DIAYNConfig
     "disc_hidden": POSITIVE, "disc_lr": POSITIVE, "disc_updates": POSITIVE,
     "disc_batch_size": POSITIVE,
+    # OptionCriticConfig
+    "n_options": POSITIVE, "option_epsilon": UNIT, "termination_reg": ANY,
+    "termination_coef": NON_NEGATIVE,
 }
 """Range of every numeric field of every config, by field name (a name means the same thing
 in every config). String and bool fields need none: their values are checked by type here

@@ -13,6 +13,8 @@ MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfC
 * ``mlsh-<env>`` (Fig 2.5): HiPPO's networks under MLSH's schedule (``schedule=mlsh``: a new
   env configuration and manager every 60 iterations, 20 manager-only, 40 joint);
   ``mlsh-finetune-<env>`` (Fig 2.6) the same from the DIAYN skills with the penalty.
+* ``oc-<env>`` (Fig 2.5): Option-Critic (Bacon et al. 2017) with 6 options, n-step returns
+  over 32-step rollouts of the same number of envs and the same env-step budget.
 
 Budgets: the ``hippo-*`` presets' (:mod:`taskrl.presets.hippo_fig2_3`; ``-quick``: 8 envs × 256
 steps per iteration, 200k env steps). DIAYN's pre-training budget is not in the thesis: 500
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from taskrl.config import DIAYNConfig, HiPPOConfig, RunConfig
+from taskrl.config import DIAYNConfig, HiPPOConfig, OptionCriticConfig, RunConfig
 from taskrl.presets.hippo_fig2_3 import ENVS, QUICK_GATHER_STEPS
 
 VELOCITY_PENALTY = 1e-3
@@ -91,4 +93,7 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             add(replace(fine, preset=f"mlsh-finetune-{key}{suffix}", schedule="mlsh"),
                 f"Fig 2.6: MLSH schedule from the {diayn} skills on {env} with the velocity "
                 f"penalty, {what}")
+            oc_budget = {**budget, "rollout_length": 32 if not quick else budget["rollout_length"]}
+            add(OptionCriticConfig(preset=f"oc-{key}{suffix}", env=_env(env, h), **oc_budget),
+                f"Fig 2.5: Option-Critic, 6 options, on {env}, {what}")
     return out

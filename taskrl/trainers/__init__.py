@@ -30,8 +30,12 @@ def make_trainer(config: Any) -> Trainer:
         from taskrl.trainers.diayn import DIAYNTrainer
 
         return DIAYNTrainer(config)
+    if config.algo == "option_critic":
+        from taskrl.trainers.option_critic import OptionCriticTrainer
+
+        return OptionCriticTrainer(config)
     raise TaskRLError(f"unknown algo {config.algo!r}; valid: hindsight, vmpo, ppo, hippo, "
-                      "diayn")
+                      "diayn, option_critic")
 
 
 __all__ = ["Trainer", "make_trainer"]
