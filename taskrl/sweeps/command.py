@@ -23,7 +23,6 @@ from taskrl.sweeps.plan import (
     parse_grid,
     plan_sweep,
     resumable_trials,
-    trial_name,
 )
 
 
@@ -128,7 +127,8 @@ def run_sweep(args: argparse.Namespace) -> int:
 def _run_vectorized(plan: SweepPlan) -> int:
     """``--vectorize``: every grid point's seeds in one call of
     ``taskrl.trainers.hindsight_vectorized.run_vectorized`` (plan4 interface 2), on this
-    machine; a point's runs go to ``SWEEP_DIR`` (no grid) or ``SWEEP_DIR/<point>/``."""
+    machine, into the usual ``SWEEP_DIR/<trial>/`` run dirs. ``--resume`` calls it again for
+    the points not done: it resumes the run dirs it finds (exactly, as one group)."""
     from taskrl.config import GHConfig
     from taskrl.presets import get_preset
 
@@ -150,15 +150,16 @@ def _run_vectorized(plan: SweepPlan) -> int:
         mine = [t for t in plan.trials if t.params == point]
         if all(t.state == "done" for t in mine):
             continue
-        out = plan.root / trial_name(point, 0).rsplit("_seed", 1)[0] if point else plan.root
         overrides: dict[str, Any] = {**fixed, **point}
+        run_dirs = [plan.root / t.name for t in mine]
         print(f"vectorised: {plan.preset} {' '.join(f'{k}={v}' for k, v in overrides.items())} "
-              f"seeds {[t.seed for t in mine]} -> {out}")
+              f"seeds {[t.seed for t in mine]} -> {', '.join(map(str, run_dirs))}", flush=True)
         for t in mine:
             t.state = "running"
         plan.write()
         try:
-            run_dirs = run_vectorized(plan.preset, [t.seed for t in mine], out, overrides)
+            run_dirs = run_vectorized(plan.preset, [t.seed for t in mine], plan.root, overrides,
+                                      run_dirs=run_dirs)
         except BaseException:
             for t in mine:
                 t.state = "failed"

@@ -108,17 +108,17 @@ def test_vectorize_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str],
 
 def test_vectorize_calls_run_vectorized_per_grid_point(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """plan4 interface 2: run_vectorized(preset, seeds, sweep_dir, overrides) -> run dirs, one
-    call per grid point; the manifest records where each seed's run went."""
+    """plan4 interface 2: run_vectorized(preset, seeds, sweep_dir, overrides, run_dirs=) ->
+    run dirs, one call per grid point, into the sweep's usual trial dirs."""
     calls = []
 
-    def run_vectorized(preset: str, seeds: list[int], sweep_dir: Path,
-                       overrides: dict) -> list[Path]:
-        calls.append((preset, seeds, Path(sweep_dir), dict(overrides)))
-        dirs = [Path(sweep_dir) / f"seed{s}" for s in seeds]
-        for d in dirs:
-            d.mkdir(parents=True)
-        return dirs
+    def run_vectorized(preset: str, seeds: list[int], sweep_dir: Path, overrides: dict, *,
+                       run_dirs: list[Path]) -> list[Path]:
+        calls.append((preset, seeds, Path(sweep_dir), dict(overrides),
+                      [Path(d).name for d in run_dirs]))
+        for d in run_dirs:
+            Path(d).mkdir(parents=True)
+        return list(run_dirs)
 
     fake = types.ModuleType("taskrl.trainers.hindsight_vectorized")
     fake.run_vectorized = run_vectorized
@@ -126,13 +126,13 @@ def test_vectorize_calls_run_vectorized_per_grid_point(
     out = tmp_path / "v"
     assert main(["sweep", "quickstart", "total_steps=100", "--seeds", "2", "--grid",
                  "batch_size=16,32", "--vectorize", "--out", str(out)]) == 0
+    names = [[f"batch_size={b}_seed{s}" for s in (0, 1)] for b in (16, 32)]
     assert calls == [
-        ("quickstart", [0, 1], out / "batch_size=16", {"total_steps": "100", "batch_size": "16"}),
-        ("quickstart", [0, 1], out / "batch_size=32", {"total_steps": "100", "batch_size": "32"})]
+        ("quickstart", [0, 1], out, {"total_steps": "100", "batch_size": "16"}, names[0]),
+        ("quickstart", [0, 1], out, {"total_steps": "100", "batch_size": "32"}, names[1])]
     trials = json.loads((out / "sweep.json").read_text())["trials"]
     assert [(t["state"], t["run_dir"]) for t in trials] == [
-        ("done", "batch_size=16/seed0"), ("done", "batch_size=16/seed1"),
-        ("done", "batch_size=32/seed0"), ("done", "batch_size=32/seed1")]
+        ("done", n) for n in names[0] + names[1]]
 
 
 @pytest.mark.slow
@@ -193,3 +193,20 @@ def test_resume_after_the_driver_is_killed(tmp_path: Path, references: Path) -> 
         "done", "done"]
     for s in (0, 1):
         assert comparable(out / f"seed{s}") == comparable(references / f"seed{s}"), s
+
+
+@pytest.mark.slow
+def test_vectorize_runs_the_real_vectorised_trainer(tmp_path: Path) -> None:
+    """`--vectorize` end to end: both seeds trained as one group into the usual trial dirs."""
+    pytest.importorskip("taskrl.trainers.hindsight_vectorized")
+    out = tmp_path / "v"
+    assert main(["sweep", "quickstart", "total_steps=100", "warmup_steps=50", "hidden=8,8",
+                 "eval_every=100", "batch_size=16", "--seeds", "2", "--vectorize", "--out",
+                 str(out)]) == 0
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert [(t["name"], t["state"]) for t in manifest["trials"]] == [("seed0", "done"),
+                                                                     ("seed1", "done")]
+    for s in (0, 1):
+        config = yaml.safe_load((out / f"seed{s}" / "config.yaml").read_text())
+        assert config["seed"] == s and config["batch_size"] == 16
+        assert comparable(out / f"seed{s}")["metrics"][-1]["env_steps"] >= 100
