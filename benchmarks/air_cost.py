@@ -113,13 +113,17 @@ def main() -> None:
     timed_loops(trainer, 2, select_times)  # warm-up: JIT of update_many, act, value
     fast = summarize(timed_loops(trainer, loops, select_times))
     diagnostics = air.diagnostics()
-    air.linear = False
-    timed_loops(trainer, 1, select_times)  # compile the generic (K, 1 + N, T) XLA call
-    generic = summarize(timed_loops(trainer, generic_loops, select_times))
+    has_fast = linear_reward(trainer.family) is not None
+    if has_fast:  # the same trainer with the fast path off, for comparison
+        air.linear = False
+        timed_loops(trainer, 1, select_times)  # compile the generic (K, 1 + N, T) XLA call
+        generic = summarize(timed_loops(trainer, generic_loops, select_times))
+    else:
+        generic = fast  # the family has no reward_features: AIR ran the generic path
     horizon = trainer.family.horizon
     payload = {
         "preset": args.preset, "quick": args.quick, "env": cfg.env,
-        "linear_fast_path_available": linear_reward(trainer.family) is not None,
+        "linear_fast_path_available": has_fast,
         "T": horizon, "K": cfg.n_candidates, "N": cfg.cache_size,
         "hidden": list(cfg.hidden), "updates_per_loop": cfg.updates_per_loop,
         "batch_size": cfg.batch_size, "steps_per_loop": cfg.steps_per_loop,
@@ -134,7 +138,8 @@ def main() -> None:
              f"{s['update_s_per_loop']:.3f}", f"{s['select_s_per_loop'] * 1e3:.1f}",
              f"{s['relabel_s_per_loop'] * 1e3:.1f}", f"{s['air_fraction_of_wallclock']:.4f}",
              s["loops"])
-            for name, s in (("linear fast path", fast), ("generic XLA path", generic))]
+            for name, s in ((("linear fast path", fast), ("generic XLA path", generic)) if has_fast
+                            else (("generic XLA path (no reward_features)", fast),))]
     body = [
         f"AIR at T = {horizon}, K = {cfg.n_candidates}, N = {cfg.cache_size} on `{args.preset}` "
         f"({cfg.env}; SAC {'-'.join(map(str, cfg.hidden))}, batch {cfg.batch_size}, "
@@ -150,7 +155,8 @@ def main() -> None:
                   "relabel / loop", "loops"), rows),
         "",
         (f"select: fast path {payload['select_speedup_fast_vs_generic']:.0f}× faster than the "
-         "generic path on the same trainer."),
+         "generic path on the same trainer." if has_fast else
+         f"{cfg.env} declares no reward_features: AIR has only the generic path."),
     ]
     rec.write(payload, body)
     print(f"air_fraction_of_wallclock {fast['air_fraction_of_wallclock']:.4f} (generic path "

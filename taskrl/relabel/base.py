@@ -15,6 +15,19 @@ Without ``reward_weights`` the weights are ``z`` itself (HalfCheetahMultiObjecti
 R(τ|v) = Σ_t γ^t f_t · w(v) = Φ(τ) · w(v) with Φ(τ) = Σ_t γ^t f_t (thesis 001 Algorithm 4,
 line 4), so AIR's K × N returns are one (K, F) × (F, N) product over discounted feature sums
 that the cache computes once per trajectory (:meth:`TrajectoryCache.derived`).
+
+**Compact inputs.** A family may also split its reward into z-independent per-step inputs
+and a function of them and z (every issue-12 family does; AntDirection's are
+``[v_x, v_y, rest]``)::
+
+    @staticmethod
+    def reward_inputs(obs, action, next_obs, xp=np) -> Array           # (..., G)
+    @staticmethod
+    def reward_from_inputs(inputs, z, xp=np) -> Array                  # (...)
+
+with ``reward == reward_from_inputs(reward_inputs(...), z)``. AIR then caches each
+trajectory's ``(T, G)`` inputs once and evaluates its K × N × T rewards on them instead of on
+the full observations (what the reward does not depend on is never re-read K times).
 """
 
 from __future__ import annotations
@@ -219,3 +232,50 @@ def check_linear_reward(family: TaskFamily, lin: LinearReward, traj: Trajectory,
             f"to {float(np.abs(got - want).max()):.3g}: fix reward_features/reward_weights or "
             "remove them (relabelers then use reward alone)")
     _CHECKED.add(type(family))
+
+
+# ---- compact inputs: r = g(inputs(s, a, s'), z) ---------------------------------------------
+@dataclass(frozen=True)
+class CompactReward:
+    """A family's declared ``reward_inputs`` / ``reward_from_inputs`` (module docstring)."""
+
+    inputs: Callable[..., Any]
+    from_inputs: Callable[..., Any]
+
+    def trajectory_inputs(self, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray
+                          ) -> np.ndarray:
+        """``(T, G)`` float32 inputs of one padded trajectory (one per call: equal data gives
+        equal bits, whether new trajectory or cache slot)."""
+        return np.asarray(self.inputs(obs, actions, next_obs, xp=np), np.float32)
+
+
+def compact_reward(family: TaskFamily) -> CompactReward | None:
+    """The family's :class:`CompactReward` if it declares both methods, else None."""
+    inputs = getattr(family, "reward_inputs", None)
+    from_inputs = getattr(family, "reward_from_inputs", None)
+    if callable(inputs) and callable(from_inputs):
+        return CompactReward(inputs, from_inputs)
+    return None
+
+
+_CHECKED_COMPACT: set[type] = set()
+
+
+def check_compact_reward(family: TaskFamily, comp: CompactReward, traj: Trajectory,
+                         tasks: np.ndarray) -> None:
+    """Once per family class: ``reward_from_inputs(reward_inputs(...), z)`` must equal
+    ``reward`` on ``traj`` (relative 1e-4 of the reward scale), else a :class:`TaskRLError`."""
+    if type(family) in _CHECKED_COMPACT:
+        return
+    z = np.asarray(tasks[: min(len(tasks), 8)], np.float32)
+    want = np.asarray(family.reward(traj.obs[None], traj.actions[None], traj.next_obs[None],
+                                    z[:, None, :], xp=np), np.float64)  # (k, T)
+    x = comp.trajectory_inputs(traj.obs, traj.actions, traj.next_obs)
+    got = np.asarray(comp.from_inputs(x[None], z[:, None, :], xp=np), np.float64)
+    scale = max(1.0, float(np.abs(want).max()))
+    if got.shape != want.shape or not np.allclose(got, want, rtol=1e-4, atol=1e-4 * scale):
+        raise TaskRLError(
+            f"{type(family).__name__}.reward_from_inputs(reward_inputs(...)) differs from its "
+            "reward: fix reward_inputs/reward_from_inputs or remove them (relabelers then use "
+            "reward alone)")
+    _CHECKED_COMPACT.add(type(family))

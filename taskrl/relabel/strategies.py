@@ -12,12 +12,15 @@ import numpy as np
 from taskrl.data.trajectory import Trajectory, TrajectoryCache, discounted_returns
 from taskrl.registry import RELABELERS
 from taskrl.relabel.base import (
+    CompactReward,
     LinearReward,
     RelabelContext,
     RelabelerBase,
     advantages,
     candidate_tasks,
+    check_compact_reward,
     check_linear_reward,
+    compact_reward,
     linear_reward,
     returns_from_features,
     top_m,
@@ -26,6 +29,8 @@ from taskrl.relabel.base import (
 
 _RETURNS_FNS: dict[tuple[type, float], Callable[..., jax.Array]] = {}
 """Jitted R(τ|v) over the AIR cache, per (family class, γ); the reward is a static method."""
+_INPUT_RETURNS_FNS: dict[tuple[type, float], Callable[..., jax.Array]] = {}
+"""The same over cached compact reward inputs (``reward_from_inputs``)."""
 
 
 @dataclass
@@ -165,10 +170,14 @@ class AIRRelabel(RelabelerBase):
       K × N × T reward evaluations (O(NT) per candidate, thesis §3.4);
     - linear fast path (``linear=True`` and a family with ``reward_features``,
       :mod:`taskrl.relabel.base`): R = w(v) · Φ(τ) with each trajectory's discounted feature
-      sum Φ computed once in the cache, K × N × F multiply-adds in float64. It equals the
-      generic path up to the generic path's float32 rounding (a comparison whose two returns
-      differ by less than about 1e-6 relative may come out differently); exact ties (a cached
-      copy of τ) stay exact.
+      sum Φ computed once in the cache, K × N × F multiply-adds in float64;
+    - compact-input path (``compact=True``, a family with ``reward_inputs`` /
+      ``reward_from_inputs`` and no linear path): the generic XLA call on each trajectory's
+      ``(T, G)`` inputs, cached once, instead of on the observations.
+
+    The paths agree up to float32 rounding (a comparison whose two returns differ by less
+    than about 1e-6 relative may come out differently); exact ties (a cached copy of τ) stay
+    exact on every path.
 
     Diagnostics add ``air_chosen_percentile`` (mean P̂ of the chosen tasks),
     ``air_own_percentile`` (P̂ of the own z), ``air_top_ties`` (mean number of candidates
@@ -181,6 +190,8 @@ class AIRRelabel(RelabelerBase):
     name: str = "air"
     linear: bool = True
     """Use the linear-reward fast path where the family declares one."""
+    compact: bool = True
+    """Use the compact-input path where the family declares one (and no linear path runs)."""
 
     def percentiles(self, traj: Trajectory, tasks: np.ndarray, ctx: RelabelContext) -> np.ndarray:
         """P̂(τ, v) for each candidate (thesis 001 Algorithm 4, line 5). ``(K,)``."""
@@ -199,8 +210,11 @@ class AIRRelabel(RelabelerBase):
         if cache is None:
             cache = TrajectoryCache(1, len(traj), traj.obs.shape[-1], traj.actions.shape[-1])
         lin = linear_reward(ctx.family) if self.linear else None
+        comp = compact_reward(ctx.family) if self.compact and lin is None else None
         if lin is not None:
             returns, cached = self._linear_returns(lin, traj, tasks, ctx, cache)
+        elif comp is not None:
+            returns, cached = self._compact_returns(comp, traj, tasks, ctx, cache)
         else:
             returns, cached = self._generic_returns(traj, tasks, ctx, cache)
         if cache.size == 0:
@@ -236,6 +250,36 @@ class AIRRelabel(RelabelerBase):
             return returns, np.zeros((len(tasks), cache.capacity))
         feats = cache.derived(("discounted_features", type(ctx.family), gamma), phi)
         return returns, returns_from_features(w, feats)
+
+    @staticmethod
+    def _compact_returns(comp: CompactReward, traj: Trajectory, tasks: np.ndarray,
+                         ctx: RelabelContext, cache: TrajectoryCache
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        check_compact_reward(ctx.family, comp, traj, tasks)
+
+        def inputs(o: np.ndarray, a: np.ndarray, n: np.ndarray, m: np.ndarray) -> np.ndarray:
+            return comp.trajectory_inputs(o, a, n)
+
+        obs, act, nxt, mask = cache.padded(traj)
+        new = inputs(obs, act, nxt, mask)  # (H, G)
+        if cache.size:
+            cached = cache.derived(("reward_inputs", type(ctx.family)), inputs)
+        else:
+            cached = np.zeros((cache.capacity, *new.shape), np.float32)
+        key = (type(ctx.family), ctx.gamma)
+        if key not in _INPUT_RETURNS_FNS:
+            gamma = ctx.gamma
+
+            def fn(x: jax.Array, m: jax.Array, v: jax.Array) -> jax.Array:
+                r = comp.from_inputs(x[None], v[:, None, None, :], xp=jnp)  # (K, 1 + N, H)
+                disc = gamma ** jnp.arange(x.shape[1], dtype=jnp.float32)
+                return jnp.sum(jnp.where(m[None] > 0, r, 0.0) * disc, axis=-1)
+
+            _INPUT_RETURNS_FNS[key] = jax.jit(fn)
+        all_returns = np.asarray(_INPUT_RETURNS_FNS[key](
+            np.concatenate([new[None], cached]), np.concatenate([mask[None], cache.mask]),
+            np.asarray(tasks, np.float32)))
+        return all_returns[:, 0], all_returns[:, 1:]
 
     def _compiled(self, ctx: RelabelContext) -> Callable[..., jax.Array]:
         key = (type(ctx.family), ctx.gamma)

@@ -338,3 +338,138 @@ def test_halfcheetah_multiobjective_fast_path_equals_generic():
     np.testing.assert_array_equal(outs[0], outs[1])
     assert len(np.unique(pcts[0])) > 3
     env.close()
+
+
+# ---------------------------------------------------------------------------------------
+# compact-input path (reward_inputs / reward_from_inputs)
+# ---------------------------------------------------------------------------------------
+class ConeFamily(LinearCheetah):
+    """AntDirection-shaped, not linear in z: r = ‖v‖ · 1[v within 15° of θ] + rest, with
+    v = next_obs[:2] and rest = −0.1‖a‖² − 0.01 Σ obs[2:]²; inputs [v_x, v_y, rest]."""
+
+    task_dim = 1
+    reward_features = None  # not linear: no fast path
+
+    def sample_tasks(self, rng, n):
+        return rng.uniform(-math.pi, math.pi, (n, 1)).astype(np.float32)
+
+    @staticmethod
+    def reward_inputs(obs, action, next_obs, xp=np):
+        rest = -0.1 * xp.sum(action**2, axis=-1) - 0.01 * xp.sum(obs[..., 2:] ** 2, axis=-1)
+        vx, vy, rest = xp.broadcast_arrays(next_obs[..., 0], next_obs[..., 1], rest)
+        return xp.stack([vx, vy, rest], axis=-1)
+
+    @staticmethod
+    def reward_from_inputs(inputs, z, xp=np):
+        vx, vy, rest = inputs[..., 0], inputs[..., 1], inputs[..., 2]
+        speed = xp.sqrt(vx * vx + vy * vy)
+        along = vx * xp.cos(z[..., 0]) + vy * xp.sin(z[..., 0])
+        return xp.where(along > math.cos(math.radians(15)) * speed, speed, 0.0) + rest
+
+    @staticmethod
+    def reward(obs, action, next_obs, z, xp=np):
+        return ConeFamily.reward_from_inputs(ConeFamily.reward_inputs(obs, action, next_obs, xp),
+                                             z, xp)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compact_path_equals_generic_path_and_brute_force(seed, monkeypatch):
+    env = ConeFamily()
+    assert linear_reward(env) is None
+    rng = np.random.default_rng(seed)
+    cache, history = filled(env, rng, cap=6, n=9, min_len=env.horizon // 2)
+    new = rollouts(env, rng, 3, min_len=env.horizon // 2)
+    compact, generic = AIRRelabel(k=40, m=2), AIRRelabel(k=40, m=2, compact=False)
+    seen = []
+    for traj in new:
+        ctx = RelabelContext(env, 0.9, np.random.default_rng(7), cache=cache)
+        tasks = candidate_tasks(traj, ctx, 40)
+        r_c, p_c = compact._returns_and_percentiles(traj, tasks, ctx)
+        r_g, p_g = generic._returns_and_percentiles(traj, tasks, ctx)
+        np.testing.assert_allclose(r_c, r_g, rtol=1e-5, atol=1e-5)
+        np.testing.assert_array_equal(p_c, p_g)
+        np.testing.assert_array_equal(
+            p_c, brute_force_percentile(env, traj, history[-6:], tasks, 0.9).astype(np.float32))
+        seen.append(p_c)
+    assert len(np.unique(np.concatenate(seen))) > 2
+    outs = []
+    for air in (compact, generic):
+        ctx = RelabelContext(env, 0.9, np.random.default_rng(8), cache=cache,
+                             value_fn=lambda s, z: np.cos(z[:, 0]) + s[:, 0])
+        outs.append(np.stack([np.stack(o) for o in air.select(new, ctx)]))
+    np.testing.assert_array_equal(outs[0], outs[1])
+    # The compact path never runs the observation-level XLA call.
+    monkeypatch.setattr(AIRRelabel, "_compiled", lambda *a: (_ for _ in ()).throw(
+        AssertionError("generic path ran")))
+    compact.select(new, RelabelContext(env, 0.9, np.random.default_rng(8), cache=cache))
+
+
+def test_compact_path_exact_ties_and_empty_cache():
+    env = ConeFamily()
+    traj = rollouts(env, np.random.default_rng(5), 1, min_len=7)[0]
+    cache = TrajectoryCache(4, env.horizon, OBS, ACT)
+    ctx = RelabelContext(env, 0.99, np.random.default_rng(6), cache=cache)
+    tasks = candidate_tasks(traj, ctx, 50)
+    np.testing.assert_array_equal(AIRRelabel(k=50).percentiles(traj, tasks, ctx), 1.0)
+    for _ in range(4):
+        cache.add(traj)
+    np.testing.assert_array_equal(AIRRelabel(k=50).percentiles(traj, tasks, ctx), 1.0)
+
+
+class WrongInputs(ConeFamily):
+    @staticmethod
+    def reward(obs, action, next_obs, z, xp=np):
+        return ConeFamily.reward(obs, action, next_obs, z, xp) + 0.3 * obs[..., 4]
+
+
+def test_wrong_compact_declaration_is_refused():
+    from taskrl.relabel.base import _CHECKED_COMPACT
+
+    env = WrongInputs()
+    cache, _ = filled(env, np.random.default_rng(0), 3, 3)
+    traj = rollouts(env, np.random.default_rng(1), 1)[0]
+    _CHECKED_COMPACT.discard(WrongInputs)
+    ctx = RelabelContext(env, 0.9, np.random.default_rng(2), cache=cache)
+    with pytest.raises(TaskRLError, match="reward_inputs"):
+        AIRRelabel(k=10).select([traj], ctx)
+    AIRRelabel(k=10, compact=False).select([traj], ctx)
+
+
+def test_ant_direction_compact_path_equals_generic():
+    from taskrl.relabel.base import compact_reward
+    from taskrl.tasks import make_family
+
+    env = make_family("AntDirection:horizon=25")
+    assert linear_reward(env) is None and compact_reward(env) is not None
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+
+    def episode(z):
+        env.set_task(z)
+        obs, _ = env.reset()
+        rows, done = [], False
+        while not done:
+            a = rng.uniform(-1, 1, act_dim).astype(np.float32)
+            nxt, _, term, trunc, _ = env.step(a)
+            rows.append((obs, a, nxt))
+            obs, done = nxt, term or trunc
+        return Trajectory(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                          np.array([r[2] for r in rows]), np.zeros(len(rows), bool),
+                          np.asarray(z, np.float32))
+
+    trajs = [episode(z) for z in env.sample_tasks(rng, 12)]
+    cache = TrajectoryCache(10, env.horizon, obs_dim, act_dim)
+    for tr in trajs[:10]:
+        cache.add(tr)
+    pcts, outs = [], []
+    for air in (AIRRelabel(k=50), AIRRelabel(k=50, compact=False)):
+        ctx = RelabelContext(env, 0.99, np.random.default_rng(1), cache=cache)
+        pcts.append(np.stack([air.percentiles(t, candidate_tasks(t, ctx, 50), ctx)
+                              for t in trajs[10:]]))
+        ctx = RelabelContext(env, 0.99, np.random.default_rng(1), cache=cache)
+        outs.append(np.stack([o[0] for o in air.select(trajs[10:], ctx)]))
+    np.testing.assert_array_equal(pcts[0], pcts[1])
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert len(np.unique(pcts[0])) > 2
+    env.close()
