@@ -376,6 +376,71 @@ class OptionCriticConfig(RunConfig, OptionCriticHyperparams):
         return self
 
 
+@dataclass(frozen=True)
+class HIROConfig(RunConfig, SACHyperparams, TD3Hyperparams):
+    """HIRO (Nachum et al. 2018), the thesis 001 §2.6 baseline (Fig 2.5, 2.7): two off-policy
+    agents (``agent``: td3 as in HIRO, or sac; their settings are the inherited fields, shared
+    by both levels), goals every ``high_period`` steps in a goal space, off-policy goal
+    correction (:mod:`taskrl.trainers.hiro`)."""
+
+    algo: str = "hiro"
+    env: str = "AntGather:com_obs=true"
+    """Env name; ``goal_space=com`` needs the ground-truth position in the last two entries
+    (Gather / Block / PointMass option ``com_obs=true``)."""
+    agent: str = "td3"
+    """Off-policy agent of both levels: td3 | sac."""
+    goal_space: str = "com"
+    """``com``: goals are changes of the last two observation entries (the ground-truth
+    position, Fig 2.7 "with (x, y)"); ``robot``: of the first ``goal_dim`` robot-observation
+    entries (no position: "without")."""
+    goal_dim: int = 0
+    """``goal_space=robot``: how many leading robot-observation entries (0 = all of them)."""
+    goal_scale: float = 2.0
+    """Goals lie in [−goal_scale, goal_scale] per coordinate (the high action × this)."""
+    high_period: int = 10
+    """c: steps between the higher level's goals (HIRO: 10)."""
+    high_reward_scale: float = 0.1
+    """The higher level's reward is this × the env reward summed over the c steps (HIRO: 0.1)."""
+    low_reward_scale: float = 1.0
+    """The lower level's reward is −this × ‖s + g − s'‖."""
+    off_policy_correction: bool = True
+    """Relabel the higher level's goals at training time (HIRO §3.3); False: keep them."""
+    n_candidates: int = 10
+    """Goal candidates of the correction: the original, s_{t+c} − s_t and 8 draws (HIRO)."""
+    n_envs: int = 1
+    """Environments stepped together."""
+    steps_per_loop: int = 100
+    """Env steps of every env per train loop."""
+    updates_per_loop: int = 100
+    """Lower-level gradient steps per loop (the higher level takes this ÷ c)."""
+    batch_size: int = 100
+    """Minibatch size of both levels (HIRO: 100)."""
+    replay_size: int = 200_000
+    """Lower-level transitions kept (the higher level keeps this ÷ c)."""
+    warmup_steps: int = 5000
+    """Env steps of uniformly random actions at both levels before any update."""
+    hidden: tuple[int, ...] = (300, 300)
+    """Widths of every network of both levels (HIRO: 300, 300)."""
+    lr: float = 1e-3
+    """Adam learning rate of both levels."""
+    eval_episodes: int = 2
+    """Episodes of the deterministic hierarchy per evaluation."""
+    sampler_workers: int = 0
+    """Worker processes stepping the envs (``taskrl.rollout.sampler``); 0 = in-process."""
+
+    def validate(self) -> HIROConfig:
+        from taskrl.registry import AGENTS
+        from taskrl.tasks.registry import check_env_name
+
+        super().validate()
+        check_env_name(self.env)
+        if self.agent not in AGENTS:
+            raise TaskRLError(f"agent={self.agent!r} is unknown; valid: {', '.join(AGENTS)}")
+        if self.goal_space not in ("com", "robot"):
+            raise TaskRLError(f"goal_space={self.goal_space!r} is unknown; valid: com, robot")
+        return self
+
+
 def section(config: RunConfig, cls: type) -> Any:
     """An instance of the dataclass ``cls`` (e.g. an agent's hyperparameters) with every field
     taken from ``config``, which inherits them."""
@@ -384,7 +449,7 @@ def section(config: RunConfig, cls: type) -> Any:
 
 CONFIG_TYPES: dict[str, type[RunConfig]] = {
     "hindsight": GHConfig, "vmpo": VMPOConfig, "ppo": PPOConfig, "hippo": HiPPOConfig,
-    "diayn": DIAYNConfig, "option_critic": OptionCriticConfig,
+    "diayn": DIAYNConfig, "option_critic": OptionCriticConfig, "hiro": HIROConfig,
 }
 
 
@@ -458,6 +523,9 @@ FIELD_RANGES: dict[str, Range] = {
     # OptionCriticConfig
     "n_options": POSITIVE, "option_epsilon": UNIT, "termination_reg": ANY,
     "termination_coef": NON_NEGATIVE,
+    # HIROConfig
+    "goal_dim": NON_NEGATIVE, "goal_scale": POSITIVE, "high_period": POSITIVE,
+    "high_reward_scale": POSITIVE, "low_reward_scale": POSITIVE,
 }
 """Range of every numeric field of every config, by field name (a name means the same thing
 in every config). String and bool fields need none: their values are checked by type here

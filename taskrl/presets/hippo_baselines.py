@@ -15,6 +15,11 @@ MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfC
   ``mlsh-finetune-<env>`` (Fig 2.6) the same from the DIAYN skills with the penalty.
 * ``oc-<env>`` (Fig 2.5): Option-Critic (Bacon et al. 2017) with 6 options, n-step returns
   over 32-step rollouts of the same number of envs and the same env-step budget.
+* ``hiro-<env>`` (Fig 2.5, 2.7 "with (x, y)"): HIRO with TD3 at both levels, goals every 10
+  steps in the ground-truth position the env appends (``com_obs=true``; Block: the centre of
+  mass's (x, z)), off-policy correction; ``hiro-noxy-<env>`` (Fig 2.7 "without"): goals in the
+  robot's joint positions and orientation (:data:`HIRO_GOAL_DIMS`), the env without position.
+  Full budget: :data:`HIRO_STEPS` env steps (HIRO's Ant Gather), one env, one update per step.
 
 Budgets: the ``hippo-*`` presets' (:mod:`taskrl.presets.hippo_fig2_3`; ``-quick``: 8 envs × 256
 steps per iteration, 200k env steps). DIAYN's pre-training budget is not in the thesis: 500
@@ -26,11 +31,19 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from taskrl.config import DIAYNConfig, HiPPOConfig, OptionCriticConfig, RunConfig
+from taskrl.config import DIAYNConfig, HiPPOConfig, HIROConfig, OptionCriticConfig, RunConfig
 from taskrl.presets.hippo_fig2_3 import ENVS, QUICK_GATHER_STEPS
 
 VELOCITY_PENALTY = 1e-3
 """Reward lost per unit of centre-of-mass speed per step in the Fig 2.6 envs (our choice)."""
+
+HIRO_STEPS = 10_000_000
+"""HIRO's full budget in env steps (its Ant Gather runs)."""
+
+HIRO_GOAL_DIMS = {"SnakeGather": 5, "AntGather": 13, "HopperBlock": 5, "HalfCheetahBlock": 8}
+"""``hiro-noxy-*`` goal space: the leading robot-observation entries that are positions (qpos
+without x, y: Snake heading + 4 joints; Ant z, orientation, 8 joints; Hopper z, angles;
+HalfCheetah z, angles)."""
 
 DIAYN_ITERATIONS = 500
 """Iterations of DIAYN pre-training at the full budget (our choice)."""
@@ -96,4 +109,15 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             oc_budget = {**budget, "rollout_length": 32 if not quick else budget["rollout_length"]}
             add(OptionCriticConfig(preset=f"oc-{key}{suffix}", env=_env(env, h), **oc_budget),
                 f"Fig 2.5: Option-Critic, 6 options, on {env}, {what}")
+            hiro_budget = {"total_steps": 200_000 if quick else HIRO_STEPS,
+                           "eval_every": 20_000 if quick else 200_000,
+                           "checkpoint_every": 40_000 if quick else 500_000}
+            hiro = HIROConfig(preset=f"hiro-{key}{suffix}", env=_env(env, h, com_obs=True),
+                              goal_space="com", **hiro_budget)
+            add(hiro, f"Fig 2.7: HIRO (TD3) with the ground-truth position as goal space on "
+                      f"{env}, {'200k env steps' if quick else '10M env steps'}")
+            add(replace(hiro, preset=f"hiro-noxy-{key}{suffix}", env=_env(env, h),
+                        goal_space="robot", goal_dim=HIRO_GOAL_DIMS[env], goal_scale=1.0),
+                f"Fig 2.7: HIRO (TD3) without the position (goals in joint positions) on "
+                f"{env}, {'200k env steps' if quick else '10M env steps'}")
     return out

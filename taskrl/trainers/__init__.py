@@ -34,8 +34,12 @@ def make_trainer(config: Any) -> Trainer:
         from taskrl.trainers.option_critic import OptionCriticTrainer
 
         return OptionCriticTrainer(config)
+    if config.algo == "hiro":
+        from taskrl.trainers.hiro import HIROTrainer
+
+        return HIROTrainer(config)
     raise TaskRLError(f"unknown algo {config.algo!r}; valid: hindsight, vmpo, ppo, hippo, "
-                      "diayn, option_critic")
+                      "diayn, option_critic, hiro")
 
 
 __all__ = ["Trainer", "make_trainer"]
