@@ -4,7 +4,9 @@ Thesis 001 §3.4: AIR needs O(NT) reward evaluations per candidate and new traje
 K = 100 candidates, N = 500 cached trajectories and T = 1000 steps that is 5·10⁷ rewards per
 trajectory. HalfCheetahMultiObjective's reward is linear in z (r = z · φ), so AIR's linear fast
 path (taskrl/relabel/base.py) scores the K × N returns as w(v) · Φ(τ) with each trajectory's
-discounted feature sum Φ computed once.
+discounted feature sum Φ computed once. ``--preset gh-antdirection-air`` measures the
+compact-input path (AntDirection's reward is not linear in z; its 3 reward inputs per step are
+cached instead of the 105-d observations).
 
 How it is measured: a ``HindsightTrainer`` at the preset's settings (``gh-halfcheetahmultiobjective-air``:
 256-256 SAC, batch 256, 100 updates per 1000-step loop, K = 100, N = 500). The AIR cache and
@@ -19,6 +21,7 @@ comparison on the same machine state.
 
     python benchmarks/air_cost.py            # 500 real episodes, 8 timed loops (~5 min)
     python benchmarks/air_cost.py --quick    # 5 real episodes copied to fill N = 500, 2 loops
+    python benchmarks/air_cost.py --preset gh-antdirection-air --fill 100   # -> air_cost_<preset>
 """
 
 from __future__ import annotations
@@ -83,11 +86,15 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--preset", default=PRESET)
     ap.add_argument("--loops", type=int, default=None)
+    ap.add_argument("--fill", type=int, default=None,
+                    help="real episodes collected for the cache (default: N; --quick: 5); the "
+                    "rest of the N slots are copies of them")
     args = ap.parse_args()
-    rec = Recorder("air_cost" + ("_quick" if args.quick else ""))
+    name = "air_cost" if args.preset == PRESET else f"air_cost_{args.preset}"
+    rec = Recorder(name + ("_quick" if args.quick else ""))
 
     from taskrl.presets import get_preset
-    from taskrl.relabel.base import linear_reward
+    from taskrl.relabel.base import compact_reward, linear_reward
     from taskrl.trainers.hindsight import HindsightTrainer
 
     cfg = get_preset(args.preset)
@@ -103,7 +110,7 @@ def main() -> None:
         return out
 
     air.select = timed_select  # instance attribute: the trainer calls it as before
-    n_real = 5 if args.quick else cfg.cache_size
+    n_real = args.fill or (5 if args.quick else cfg.cache_size)
     loops = args.loops or (2 if args.quick else 8)
     generic_loops = 1 if args.quick else 3
     t0 = time.perf_counter()
@@ -113,17 +120,20 @@ def main() -> None:
     timed_loops(trainer, 2, select_times)  # warm-up: JIT of update_many, act, value
     fast = summarize(timed_loops(trainer, loops, select_times))
     diagnostics = air.diagnostics()
-    has_fast = linear_reward(trainer.family) is not None
-    if has_fast:  # the same trainer with the fast path off, for comparison
-        air.linear = False
+    path = ("linear fast path" if linear_reward(trainer.family) is not None else
+            "compact-input path" if compact_reward(trainer.family) is not None else
+            "generic XLA path")
+    has_fast = path != "generic XLA path"
+    if has_fast:  # the same trainer with the fast paths off, for comparison
+        air.linear = air.compact = False
         timed_loops(trainer, 1, select_times)  # compile the generic (K, 1 + N, T) XLA call
         generic = summarize(timed_loops(trainer, generic_loops, select_times))
     else:
-        generic = fast  # the family has no reward_features: AIR ran the generic path
+        generic = fast  # the family declares neither: AIR ran the generic path
     horizon = trainer.family.horizon
     payload = {
-        "preset": args.preset, "quick": args.quick, "env": cfg.env,
-        "linear_fast_path_available": has_fast,
+        "preset": args.preset, "quick": args.quick, "env": cfg.env, "air_path": path,
+        "linear_fast_path_available": linear_reward(trainer.family) is not None,
         "T": horizon, "K": cfg.n_candidates, "N": cfg.cache_size,
         "hidden": list(cfg.hidden), "updates_per_loop": cfg.updates_per_loop,
         "batch_size": cfg.batch_size, "steps_per_loop": cfg.steps_per_loop,
@@ -138,8 +148,8 @@ def main() -> None:
              f"{s['update_s_per_loop']:.3f}", f"{s['select_s_per_loop'] * 1e3:.1f}",
              f"{s['relabel_s_per_loop'] * 1e3:.1f}", f"{s['air_fraction_of_wallclock']:.4f}",
              s["loops"])
-            for name, s in ((("linear fast path", fast), ("generic XLA path", generic)) if has_fast
-                            else (("generic XLA path (no reward_features)", fast),))]
+            for name, s in (((path, fast), ("generic XLA path", generic)) if has_fast
+                            else ((path, fast),))]
     body = [
         f"AIR at T = {horizon}, K = {cfg.n_candidates}, N = {cfg.cache_size} on `{args.preset}` "
         f"({cfg.env}; SAC {'-'.join(map(str, cfg.hidden))}, batch {cfg.batch_size}, "
@@ -154,9 +164,10 @@ def main() -> None:
         md_table(("AIR path", "loop s", "collect s", "update s", "select ms", "relabel ms",
                   "relabel / loop", "loops"), rows),
         "",
-        (f"select: fast path {payload['select_speedup_fast_vs_generic']:.0f}× faster than the "
-         "generic path on the same trainer." if has_fast else
-         f"{cfg.env} declares no reward_features: AIR has only the generic path."),
+        (f"select: the {path} is {payload['select_speedup_fast_vs_generic']:.0f}× faster than "
+         "the generic path on the same trainer." if has_fast else
+         f"{cfg.env} declares neither reward_features nor reward_inputs: AIR has only the "
+         "generic path."),
     ]
     rec.write(payload, body)
     print(f"air_fraction_of_wallclock {fast['air_fraction_of_wallclock']:.4f} (generic path "
