@@ -63,7 +63,8 @@ def test_every_registered_family_is_listed_with_a_description() -> None:
     assert {"PointTrajectory", "PointReacher", "SnakeGather", "ML10"} <= set(TASK_FAMILIES)
     assert all(e.description for e in TASK_FAMILIES.entries())
     relabelable = {e.name for e in TASK_FAMILIES.entries() if e.trait("relabelable")}
-    assert relabelable == {"PointTrajectory", "PointReacher"}
+    assert relabelable == {"PointTrajectory", "PointReacher", "HalfCheetahMultiObjective",
+                           "AntDirection", "Fetch", "FetchReachGoal"}
 
 
 def test_a_family_for_ppo_draws_a_task_per_episode_and_shows_it() -> None:
