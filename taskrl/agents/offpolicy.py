@@ -99,34 +99,64 @@ class JittedOffPolicyAgent:
         raise NotImplementedError
 
     # ---- many seeds in one program (taskrl.trainers.hindsight_vectorized) -------------
-    def group_functions(self) -> tuple[Any, Any]:
+    def group_functions(self, seed_axis: str = "auto") -> tuple[Any, Any]:
         """Jitted functions over a stack of agent states with a leading seed axis ``S``
         (thesis 001 Algorithm 3 line 10 for S seeds in one XLA call), shared by every agent
         with the same settings:
 
-        - ``update(states, batches, active) -> (states, metrics)``: ``jax.vmap`` of
-          ``update_many`` over the seeds; batches ``(S, n_updates, B, ...)``, ``active (S,)``
-          bool (seeds with False keep their state; their batches may be anything finite);
-          metrics ``(S,)`` each;
+        - ``update(states, batches, active) -> (states, metrics)``: ``update_many`` of every
+          seed; batches ``(S, n_updates, B, ...)``, ``active (S,)`` bool (seeds with False
+          keep their state and report zeros; their batches may be anything finite); metrics
+          ``(S,)`` each;
         - ``policy_out(actors, obs (S, B, obs_dim), task (S, B, task_dim))``: the policy
-          network's outputs with a leading ``S`` (:meth:`act_from` of each seed's slice)."""
+          network's outputs with a leading ``S`` (:meth:`act_from` of each seed's slice).
+
+        ``seed_axis``: ``vmap`` (``jax.vmap`` over the seeds: one batched program), ``map``
+        (``lax.map``: the single-seed program in a loop inside the one XLA call; inactive
+        seeds skipped) or ``auto``: ``map`` on CPU, where XLA runs the vmapped update 1.3-2x
+        slower than the seeds one after another (batched dots; benchmarks/gh_vectorized.py),
+        ``vmap`` on GPU / TPU."""
         import jax
         import jax.numpy as jnp
 
-        key = (*self._jit_key, "group")
+        if seed_axis == "auto":
+            seed_axis = "map" if jax.default_backend() == "cpu" else "vmap"
+        if seed_axis not in ("vmap", "map"):
+            raise ValueError(f"seed_axis must be auto, vmap or map, got {seed_axis!r}")
+        key = (*self._jit_key, "group", seed_axis)
         if key not in JittedOffPolicyAgent._COMPILED:
             impl, policy_apply = self._update_many_impl, self._policy_apply
 
-            def update(states: Any, batches: Any, active: Any) -> tuple[Any, Any]:
+            def keep(flag: jax.Array, n: Any, o: Any) -> Any:
+                return jax.tree_util.tree_map(
+                    lambda a, b: jnp.where(flag.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), n, o)
+
+            def update_vmap(states: Any, batches: Any, active: Any) -> tuple[Any, Any]:
                 new, metrics = jax.vmap(impl)(states, batches)
+                return keep(active, new, states), metrics
 
-                def keep(n: jax.Array, o: jax.Array) -> jax.Array:
-                    return jnp.where(active.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
+            def update_map(states: Any, batches: Any, active: Any) -> tuple[Any, Any]:
+                shapes = jax.eval_shape(impl, jax.tree_util.tree_map(lambda x: x[0], states),
+                                        jax.tree_util.tree_map(lambda x: x[0], batches))
 
-                return jax.tree_util.tree_map(keep, new, states), metrics
+                def skip(state: Any, batch: Any) -> tuple[Any, Any]:
+                    return state, jax.tree_util.tree_map(
+                        lambda m: jnp.zeros(m.shape, m.dtype), shapes[1])
 
-            JittedOffPolicyAgent._COMPILED[key] = (jax.jit(update),
-                                                   jax.jit(jax.vmap(policy_apply)))
+                def one(args: Any) -> tuple[Any, Any]:
+                    state, batch, flag = args
+                    return jax.lax.cond(flag, impl, skip, state, batch)
+
+                return jax.lax.map(one, (states, batches, active))
+
+            def policy_map(actors: Any, obs: Any, task: Any) -> Any:
+                return jax.lax.map(lambda a: policy_apply(*a), (actors, obs, task))
+
+            if seed_axis == "vmap":
+                fns = (jax.jit(update_vmap), jax.jit(jax.vmap(policy_apply)))
+            else:
+                fns = (jax.jit(update_map), jax.jit(policy_map))
+            JittedOffPolicyAgent._COMPILED[key] = fns
         return JittedOffPolicyAgent._COMPILED[key]  # type: ignore[return-value]
 
     def _policy_apply(self, actor: Any, obs: Any, task: Any) -> Any:

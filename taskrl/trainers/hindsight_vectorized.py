@@ -2,8 +2,10 @@
 
 :func:`run_vectorized` trains the seeds of one hindsight config together: the agents'
 parameters, optimiser states and JAX keys are stacked on a leading seed axis and every loop's
-``updates_per_loop`` updates of all seeds are one XLA call (``jax.vmap`` of the agent's
-``update_many``, :meth:`~taskrl.agents.offpolicy.JittedOffPolicyAgent.group_functions`); the
+``updates_per_loop`` updates of all seeds are one XLA call
+(:meth:`~taskrl.agents.offpolicy.JittedOffPolicyAgent.group_functions`: ``jax.vmap`` of the
+agent's ``update_many`` on GPU / TPU; on CPU, where XLA runs that batched program slower than
+the seeds one after another, ``lax.map`` of the single-seed program inside the one call); the
 seeds' envs are stepped as a batch with one policy call per step for all seeds
 (:func:`taskrl.rollout.episodes.collect_episodes`); evaluation runs every seed's eval tasks in
 one lockstep batch. Replays, trajectory caches, relabelers and numpy RNGs stay one per seed
@@ -69,7 +71,7 @@ class VectorizedHindsight:
     """Drives the :class:`~taskrl.run.Run` of each seed (hindsight trainers with one config
     but the seed) through the schedule of :meth:`taskrl.run.Run.train`, all seeds at once."""
 
-    def __init__(self, runs: Sequence[Run]) -> None:
+    def __init__(self, runs: Sequence[Run], seed_axis: str = "auto") -> None:
         if not runs:
             raise TaskRLError("a vectorised group needs at least one run")
         self.runs = list(runs)
@@ -88,7 +90,7 @@ class VectorizedHindsight:
             raise TaskRLError(f"seeds {seeds} repeat; give each seed once")
         self.n = len(self.runs)
         self.agents = [t.agent for t in self.trainers]
-        self._update, self._policy_out = self.agents[0].group_functions()
+        self._update, self._policy_out = self.agents[0].group_functions(seed_axis)
         self.states = _stack([a.state for a in self.agents])
         self._synced = True
         self.failed: dict[int, str] = {}
@@ -308,13 +310,15 @@ def _resolve(preset_or_config: str | RunConfig,
 
 def run_vectorized(preset_or_config: str | RunConfig, seeds: Sequence[int], sweep_dir: Path,
                    overrides: dict[str, Any] | Sequence[str] | None = None, *,
-                   run_dirs: Sequence[Path] | None = None,
-                   progress: bool = False) -> list[Path]:
+                   run_dirs: Sequence[Path] | None = None, progress: bool = False,
+                   seed_axis: str = "auto") -> list[Path]:
     """Train ``seeds`` of one hindsight preset (or config) with ``overrides`` (``{key:
     value}`` or ``["key=value", ...]``, validated as ``taskrl train`` does) as one vectorised
     program; returns the run dirs, one per seed (default ``sweep_dir/seed<s>``). Dirs that
     already hold a run with this config are resumed (exactly), so calling it again after a
-    kill continues the group; a dir holding another config is a one-line error."""
+    kill continues the group; a dir holding another config is a one-line error.
+    ``seed_axis``: how the seeds' updates share the XLA call
+    (:meth:`~taskrl.agents.offpolicy.JittedOffPolicyAgent.group_functions`)."""
     config = _resolve(preset_or_config, overrides)
     seeds = [int(s) for s in seeds]
     if len(set(seeds)) != len(seeds) or not seeds:
@@ -334,11 +338,12 @@ def run_vectorized(preset_or_config: str | RunConfig, seeds: Sequence[int], swee
         else:
             run = Run.create(cfg, run_dir)
         runs.append(run)
-    return VectorizedHindsight(runs).train(progress=progress)
+    return VectorizedHindsight(runs, seed_axis).train(progress=progress)
 
 
-def resume_vectorized(run_dirs: Sequence[Path], progress: bool = False) -> list[Path]:
+def resume_vectorized(run_dirs: Sequence[Path], progress: bool = False,
+                      seed_axis: str = "auto") -> list[Path]:
     """Resume the runs in ``run_dirs`` (hindsight runs of one config but the seed, e.g. those
     :func:`run_vectorized` wrote) as one vectorised group; each from its newest checkpoint."""
     runs = [Run.resume(Path(d)) for d in run_dirs]
-    return VectorizedHindsight(runs).train(progress=progress)
+    return VectorizedHindsight(runs, seed_axis).train(progress=progress)

@@ -65,10 +65,11 @@ def test_each_seed_matches_its_single_run(group, tmp_path, index) -> None:
     assert rows(dirs[0])[-1]["q_loss"] != rows(dirs[1])[-1]["q_loss"]
 
 
-def test_td3_seed_matches_its_single_run(tmp_path) -> None:
+def test_td3_seed_matches_its_single_run_with_vmap(tmp_path) -> None:
+    """The other seed axis (``jax.vmap``, the default on GPU; ``lax.map`` on CPU) and agent."""
     cfg = replace(TINY, agent="td3", relabeler="her", total_steps=60, eval_every=60,
                   checkpoint_every=60)
-    dirs = run_vectorized(cfg, [1, 2], tmp_path / "sweep")
+    dirs = run_vectorized(cfg, [1, 2], tmp_path / "sweep", seed_axis="vmap")
     single = Run.create(replace(cfg, seed=2), tmp_path / "single")
     single.train(progress=False)
     assert_rows_close(rows(dirs[1]), rows(single.run_dir))
