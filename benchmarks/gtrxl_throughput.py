@@ -5,12 +5,14 @@ learner batch 128, inputs of width 64 (``taskrl.nets.gtrxl.GTrXL`` defaults).
 
 1. **Learner**: jitted ``value_and_grad`` of ``mean(out²)`` + an optax Adam step (params and
    optimiser state donated), after a warm-up call that pays the compile. Reports seconds per
-   update (median), samples/s (``B · T`` / s) and process CPU-seconds per update. Formulations
-   are timed interleaved repeat by repeat, in one process, so they share the background load:
-   ``shift`` (default, skewed relative scores), ``table`` (relative-embedding table) and
-   ``shift`` under ``jax.default_matmul_precision("float32")``; the forward pass alone is timed
-   too. With PyTorch importable, the same architecture in PyTorch eager (2 threads) is timed in
-   the same loop, for a same-load ratio.
+   update (median), samples/s (``B · T`` / s) and process CPU-seconds per update. Each variant
+   runs in its own worker process (PyTorch's threads in the same process as XLA slow XLA down),
+   all compiled first and then timed round-robin, one update each per round, so they share the
+   background load and paired ratios are per round: ``shift`` (default, skewed relative
+   scores), ``shift, oneDNN`` (``XLA_FLAGS=--xla_cpu_use_onednn=true``), ``table``
+   (relative-embedding table), ``shift`` under ``jax.default_matmul_precision("float32")``,
+   and, with PyTorch importable, the same architecture in PyTorch eager (2 threads). Goal
+   (issue 9): ``learner_seconds_per_update`` ≤ ``torch_eager_seconds_per_update``.
 2. **XLA flags**: the learner is rerun in subprocesses under other ``XLA_FLAGS`` and on one
    core (``sched_setaffinity``), fewer repeats.
 3. **Acting**: 16 parallel envs, three segments of 64 steps. ``cached``: ``GTrXL.step`` on the
@@ -51,7 +53,6 @@ from _results import RESULTS_DIR, write_results
 
 L, D, H, MLP_RATIO, M, T, B, D_IN = 6, 64, 4, 4, 64, 64, 128, 64
 N_ENVS = 16
-GOAL_S = 0.55
 FLAG_VARIANTS = {
     "xla_cpu_multi_thread_eigen=false": {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"},
     "ynn_fusion_type=dot (no YNN eltwise/reduce fusions)": {
@@ -82,6 +83,8 @@ about 10 % are noise. CPU-s is process CPU time (both threads), the steadier num
 | XLA flags: onednn, xnnpack, vector width 512, fast-math, concurrency scheduler | | | within noise |
 | XLA flag: YNN fusions off (`ynn_fusion_type=`), or xnn dots only | 3.0-4.2 | 5.5-6.4 | 3x slower |
 | attention replaced by a plain projection (diagnostic) | 0.59 | 1.11 | gates + MLP + LayerNorms alone |
+| session 4, one process per variant, 20 interleaved rounds, load ≈ 11: fused QKV kept (B, T, H, d_k) vs this file, each with and without `--xla_cpu_use_onednn=true` | 5.16 / 5.18, oneDNN 5.04 / 5.17 | | paired ratios 0.99-1.02: no difference under load; not kept |
+| session 4, same, with PyTorch eager in its own process, load ≈ 10 | JAX 4.05, oneDNN 4.34, fused QKV + oneDNN 3.66, torch 1.99 | | JAX / torch paired median 1.56-2.04 under load (1.9 at load ≈ 1 in session 3) |
 
 Profile (XLA trace, `--xla_cpu_enable_xprof_traceme`, after these changes, per update):
 about 0.18 s forward alone but 0.9 s forward + backward: XLA:CPU spends the backward on
@@ -238,51 +241,118 @@ def _torch_learner():
     return update, torch.__version__
 
 
-def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
-    runs: dict[str, tuple] = {"shift": _jax_learner("shift")}
+ONEDNN_FLAGS = "--xla_cpu_use_onednn=true"
+"""XLA:CPU with oneDNN for dots (and the fusions oneDNN takes), the learner variant that
+``taskrl`` users can opt into with ``XLA_FLAGS``."""
+
+
+def _learner_variants(with_torch: bool, variants: bool) -> dict[str, dict]:
+    """Worker specs: ``{name: {"kind": ..., "env": {...}}}``; ``shift`` (default flags) first."""
+    out: dict[str, dict] = {
+        "shift": {"kind": "shift", "env": {}},
+        "shift, oneDNN": {"kind": "shift", "env": {"XLA_FLAGS": ONEDNN_FLAGS}},
+    }
     if variants:
-        runs["table"] = _jax_learner("table")
-        runs["shift, matmul precision float32"] = _jax_learner("shift", "float32")
-    torch_version = None
+        out["table"] = {"kind": "table", "env": {}}
+        out["shift, matmul precision float32"] = {"kind": "shift-f32", "env": {}}
     if with_torch:
-        try:
-            upd, torch_version = _torch_learner()
-            runs["pytorch eager"] = (upd, None)
-        except ImportError:
-            pass
-    wall: dict[str, list[float]] = {k: [] for k in runs}
-    cpu: dict[str, list[float]] = {k: [] for k in runs}
-    fwd: list[float] = []
-    load_before = _load()
-    for _ in range(repeats):  # interleaved: every variant sees the same background load
-        for name, (update, _) in runs.items():
-            t0, c0 = time.perf_counter(), time.process_time()
-            update()
-            wall[name].append(time.perf_counter() - t0)
-            cpu[name].append(time.process_time() - c0)
-        t0 = time.perf_counter()
-        runs["shift"][1]()
-        fwd.append(time.perf_counter() - t0)
+        out["pytorch eager"] = {"kind": "torch", "env": {}}
+    return out
+
+
+def _worker(kind: str) -> int:
+    """One learner in this process: ``ready`` once compiled, then one timed update per stdin
+    line (``fwd``: a forward pass), answered with a JSON line ``{"wall", "cpu"}``."""
+    if kind == "torch":
+        update, version = _torch_learner()
+        forward = None
+    else:
+        rel_pos = "table" if kind == "table" else "shift"
+        update, forward = _jax_learner(rel_pos, "float32" if kind == "shift-f32" else None)
+        import jax
+
+        version = jax.__version__
+    update()
+    print(json.dumps({"ready": True, "version": version}), flush=True)
+    for line in sys.stdin:
+        fn = forward if line.strip() == "fwd" and forward is not None else update
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}),
+              flush=True)
+    return 0
+
+
+def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
+    """Each variant in its own process (PyTorch's threads in the same process slow XLA down),
+    all started first and then timed round-robin, one update each per round, so every variant
+    sees the same background load; paired ratios are per round."""
+    specs = _learner_variants(with_torch, variants)
+    procs: dict[str, subprocess.Popen] = {}
+    versions: dict[str, str] = {}
+    try:
+        for name, spec in specs.items():
+            procs[name] = subprocess.Popen(
+                [sys.executable, __file__, "--worker", spec["kind"]],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                env={**os.environ, **spec["env"]},
+            )
+            line = procs[name].stdout.readline()  # type: ignore[union-attr]
+            if not line.startswith("{"):
+                if spec["kind"] == "torch":  # PyTorch not installed: no reference
+                    procs.pop(name).kill()
+                    continue
+                raise RuntimeError(f"learner worker {name!r} failed to start")
+            versions[name] = json.loads(line)["version"]
+
+        def ask(name: str, what: str = "update") -> dict:
+            proc = procs[name]
+            proc.stdin.write(what + "\n")  # type: ignore[union-attr]
+            proc.stdin.flush()  # type: ignore[union-attr]
+            return json.loads(proc.stdout.readline())  # type: ignore[union-attr]
+
+        wall: dict[str, list[float]] = {k: [] for k in procs}
+        cpu: dict[str, list[float]] = {k: [] for k in procs}
+        fwd: list[float] = []
+        load_before = _load()
+        for _ in range(repeats):
+            for name in procs:
+                r = ask(name)
+                wall[name].append(r["wall"])
+                cpu[name].append(r["cpu"])
+            fwd.append(ask("shift", "fwd")["wall"])
+    finally:
+        for proc in procs.values():
+            if proc.stdin:
+                proc.stdin.close()
+            proc.wait(timeout=60)
     out = {
         name: {
             "seconds_per_update": _median(wall[name]),
             "seconds_per_update_min": min(wall[name]),
             "cpu_seconds_per_update": _median(cpu[name]),
             "samples_per_s": B * T / _median(wall[name]),
+            "env": specs[name]["env"],
         }
-        for name in runs
+        for name in procs
     }
     res = {
         "variants": out, "forward_only_seconds": _median(fwd), "repeats": repeats,
-        "loadavg_before": load_before, "loadavg_after": _load(), "torch_version": torch_version,
+        "separate_processes": True,
+        "loadavg_before": load_before, "loadavg_after": _load(),
+        "torch_version": versions.get("pytorch eager"),
     }
     if "pytorch eager" in out:
+        for name in out:
+            if name == "pytorch eager":
+                continue
+            res.setdefault("over_torch_paired_median", {})[name] = _median(
+                [a / b for a, b in zip(wall[name], wall["pytorch eager"], strict=True)]
+            )
         res["jax_over_torch_seconds"] = (
             out["shift"]["seconds_per_update"] / out["pytorch eager"]["seconds_per_update"]
         )
-        res["jax_over_torch_paired_median"] = _median(
-            [a / b for a, b in zip(wall["shift"], wall["pytorch eager"], strict=True)]
-        )
+        res["jax_over_torch_paired_median"] = res["over_torch_paired_median"]["shift"]
     return res
 
 
@@ -399,10 +469,14 @@ def _markdown(res: dict) -> str:
             f"{r['cpu_seconds_per_update']:.2f} | {r['samples_per_s']:.0f} |"
         )
     met = "met" if res["learner_goal_met"] else "not met"
+    torch_s = res.get("torch_eager_seconds_per_update")
+    goal = (f"at most PyTorch eager's {torch_s:.3f} s" if torch_s is not None
+            else "at most PyTorch eager's time (not measured: no torch)")
     lines += [
         "",
-        (f"Forward pass alone (shift): {lr['forward_only_seconds']:.3f} s. Goal: update <= "
-         f"{GOAL_S} s: **{met}** ({res['learner_seconds_per_update']:.3f} s)."),
+        (f"Forward pass alone (shift): {lr['forward_only_seconds']:.3f} s. Goal: update "
+         f"{goal}: **{met}** ({res['learner_seconds_per_update']:.3f} s). Each variant runs "
+         "in its own process, timed round-robin."),
     ]
     if "jax_over_torch_seconds" in lr:
         lines.append(
@@ -447,11 +521,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     p.add_argument("--no-flags", action="store_true", help="skip the XLA-flag subprocesses")
     p.add_argument("--learner-only", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args(argv)
 
     if os.environ.get("GTRXL_BENCH_ONE_CORE"):
         os.sched_setaffinity(0, {0})
+    if args.worker:
+        return _worker(args.worker)
     if args.learner_only:
         print(json.dumps(bench_learner(args.repeats, with_torch=False, variants=False)))
         return 0
@@ -475,8 +552,14 @@ def main(argv: list[str] | None = None) -> int:
     main_v = res["learner"]["variants"]["shift"]
     res["learner_seconds_per_update"] = main_v["seconds_per_update"]
     res["learner_samples_per_s"] = main_v["samples_per_s"]
-    res["learner_goal_seconds"] = GOAL_S
-    res["learner_goal_met"] = main_v["seconds_per_update"] <= GOAL_S
+    torch_v = res["learner"]["variants"].get("pytorch eager")
+    res["torch_eager_seconds_per_update"] = torch_v["seconds_per_update"] if torch_v else None
+    onednn = res["learner"]["variants"]["shift, oneDNN"]
+    res["learner_onednn_seconds_per_update"] = onednn["seconds_per_update"]
+    # Goal (issue 9): the learner at most PyTorch eager's time, same load, separate processes.
+    res["learner_goal"] = "learner_seconds_per_update <= torch_eager_seconds_per_update"
+    res["learner_goal_met"] = (torch_v is not None
+                               and main_v["seconds_per_update"] <= torch_v["seconds_per_update"])
     print(json.dumps(res["learner"], indent=1), flush=True)
     res["acting"] = bench_acting(1 if quick else 3)
     res["acting_steps_per_s_cached"] = res["acting"]["steps_per_s_cached"]
