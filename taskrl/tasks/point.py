@@ -79,6 +79,8 @@ class PointReacher(TaskFamily):
     horizon = 20
     state_attrs = ("_pos", "_vel")
     goal_slice = slice(2, 4)
+    reward_term_names = ("goal", "energy", "safety")
+    """Names of the reward terms weighted by w0, w1, w2 (read by ``taskrl fidelity``)."""
     task_low = np.array([0.0, 0.5, -math.pi, 0.15, -math.pi, 0.15])
     task_high = np.array([0.25, 1.0, math.pi, 0.3, math.pi, 0.3])
 

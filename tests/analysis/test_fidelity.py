@@ -223,7 +223,7 @@ def test_cli_writes_results_outside_the_run_dir(gh_run, tmp_path, monkeypatch, c
     out = tmp_path / "taskrl-results" / gh_run.name
     data = json.loads((out / "fidelity.json").read_text())
     assert data["n"] == 12 and data["k"] == 9 and data["n_cache"] == 3
-    assert data["terms"] == ["w0", "w1", "w2"]  # PointReacher's goal, energy, safety weights
+    assert data["terms"] == ["goal", "energy", "safety"]  # PointReacher.reward_term_names
     assert set(data["strategies"]) == {"air", "advantage", "max_reward", "random", NEAREST}
     assert (out / "fidelity.png").is_file() and (out / "fidelity.md").is_file()
     assert "Relabeling fidelity" in capsys.readouterr().out
