@@ -314,16 +314,30 @@ class HiPPOConfig(RunConfig, HiPPOHyperparams):
 
 
 @dataclass(frozen=True)
-class DIAYNConfig(HiPPOConfig):
+class DIAYNConfig(RunConfig, HiPPOHyperparams):
     """DIAYN skill pre-training (Eysenbach et al. 2019; thesis 001 §2.6 trains the Block skills
     with it): one skill z ~ p(z) = uniform per episode, the skill network of HiPPO trained with
     HiPPO's PPO update on the intrinsic reward log q(z|s') − log p(z), a discriminator q(z|s)
     on the robot's state trained by cross-entropy (:mod:`taskrl.trainers.diayn`). A HiPPO run
-    loads the skills with ``skills_from=<this run dir>``. The manager is unused."""
+    loads the skills with ``skills_from=<this run dir>``. The agent's settings are HiPPO's
+    (:class:`taskrl.agents.hippo.hyperparams.HiPPOHyperparams`); its manager never acts."""
 
     algo: str = "diayn"
     env: str = "SnakeGather:walls=false,n_apples=0,n_bombs=0"
     """Env name; the wall-free variant of the target env (same robot)."""
+    n_envs: int = 8
+    """Environments stepped together (one batched action selection per step)."""
+    rollout_length: int = 256
+    """T: steps per env per iteration (batch = n_envs × rollout_length)."""
+    skills_from: str = ""
+    """A HiPPO or DIAYN run (or ``runs/<preset>``) whose skills this run starts from (go on
+    pre-training); empty = random init."""
+    robot_obs_dim: int = 0
+    """Robot-only observation size; 0 = the env's ``robot_obs_dim`` attribute."""
+    eval_episodes: int = 1
+    """Episodes of each skill (deterministic mean action) per evaluation."""
+    sampler_workers: int = 0
+    """Worker processes stepping the envs (``taskrl.rollout.sampler``); 0 = in-process."""
     train_manager: bool = False
     """Unused by DIAYN (no manager acts)."""
     disc_hidden: tuple[int, ...] = (64, 64)
@@ -340,11 +354,18 @@ class DIAYNConfig(HiPPOConfig):
     ``com_obs=true``, DIAYN's "x-y prior")."""
 
     def validate(self) -> DIAYNConfig:
-        super().validate()
+        from taskrl.tasks.registry import check_env_name
+
+        super().validate()  # types and ranges of every field (check_fields)
+        check_env_name(self.env)
+        if self.p_min > self.p_max:
+            raise TaskRLError(f"need p_min <= p_max, got p_min={self.p_min} p_max={self.p_max}")
+        if self.objective not in ("hippo", "hiervpg"):
+            raise TaskRLError(f"objective={self.objective!r} is unknown; valid: hippo, hiervpg")
+        if self.n_envs * self.rollout_length < self.n_minibatches:
+            raise TaskRLError("n_envs * rollout_length must be >= n_minibatches")
         if self.disc_input not in ("robot", "com"):
             raise TaskRLError(f"disc_input={self.disc_input!r} is unknown; valid: robot, com")
-        if self.schedule != "hippo":
-            raise TaskRLError("DIAYN has no MLSH schedule; leave schedule=hippo")
         return self
 
 
@@ -521,7 +542,7 @@ FIELD_RANGES: dict[str, Range] = {
     "disc_hidden": POSITIVE, "disc_lr": POSITIVE, "disc_updates": POSITIVE,
     "disc_batch_size": POSITIVE,
     # OptionCriticConfig
-    "n_options": POSITIVE, "option_epsilon": UNIT, "termination_reg": ANY,
+    "n_options": POSITIVE, "option_epsilon": UNIT, "termination_reg": NON_NEGATIVE,
     "termination_coef": NON_NEGATIVE,
     # HIROConfig
     "goal_dim": NON_NEGATIVE, "goal_scale": POSITIVE, "high_period": POSITIVE,

@@ -69,10 +69,24 @@ def _on_policy(preset: str, **kw: Any) -> RunConfig:
                    checkpoint_every=16 * repeat, eval_episodes=1, **kw)
 
 
+def _hiro(agent: str, preset: str) -> RunConfig:
+    cfg = get_preset(preset)
+    env = cfg.env.replace("max_episode_steps=500", "max_episode_steps=30")
+    return replace(cfg, env=env, agent=agent, hidden=(16,), steps_per_loop=8,
+                   updates_per_loop=10, batch_size=8, replay_size=200, warmup_steps=8,
+                   total_steps=32, eval_every=16, checkpoint_every=16, eval_episodes=1)
+
+
 CASES: dict[str, list[Any]] = {
     "hindsight": [lambda: _hindsight("sac"), lambda: _hindsight("td3")],
     "ppo": [lambda: _on_policy("ppo-snakegather-quick", action_repeat=2)],
-    "hippo": [lambda: _on_policy("hippo-snakegather-quick")],
+    "hippo": [lambda: _on_policy("hippo-snakegather-quick"),
+              lambda: replace(_on_policy("mlsh-snakegather-quick"), mlsh_period=2,
+                              mlsh_warmup=1)],
+    "diayn": [lambda: _on_policy("diayn-snakegather-quick", disc_updates=2, disc_batch_size=4)],
+    "option_critic": [lambda: replace(_on_policy("oc-snakegather-quick"), n_options=2)],
+    "hiro": [lambda: _hiro("td3", "hiro-snakegather-quick"),
+             lambda: _hiro("sac", "hiro-noxy-snakegather-quick")],
     "vmpo": [lambda: replace(get_preset("vmpo-cue-gtrxl"), env="CueRecall:3", d_model=16,
                              core_layers=1, num_heads=2, memory_len=4, n_envs=4,
                              segment_length=4, batch_size=4, eval_episodes=1, total_steps=32,

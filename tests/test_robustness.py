@@ -40,7 +40,9 @@ TINY = [
     "n_candidates=10", "cache_size=20", "eval_every=100", "checkpoint_every=100",
 ]
 PRESET_OF = {"hindsight": "quickstart", "ppo": "ppo-snakegather-quick",
-             "hippo": "hippo-snakegather-quick", "vmpo": "vmpo-cue-gtrxl"}
+             "hippo": "hippo-snakegather-quick", "vmpo": "vmpo-cue-gtrxl",
+             "diayn": "diayn-snakegather-quick", "option_critic": "oc-snakegather-quick",
+             "hiro": "hiro-snakegather-quick"}
 
 
 # ---- helpers ------------------------------------------------------------------------------
@@ -451,7 +453,8 @@ _BAD_NAMES = {"agent": ["", "ppo", "sacc"], "relabeler": ["", "best", "AIR"],
               "algo": ["", "gh_sac", "sac", "HINDSIGHT"], "env": [
                   "", "Nope", ":", "PointReacher:bogus=1", "SnakeGather:max_episode_steps=x",
                   "Hopper-v5:no_such_kwarg=1"],
-              "skills_from": ["/no/such/run"]}
+              "skills_from": ["/no/such/run"], "schedule": ["", "MLSH", "options"],
+              "disc_input": ["", "xy", "ROBOT"], "goal_space": ["", "xy", "COM"]}
 
 
 def _out_of_range(rng: Range, integer: bool) -> st.SearchStrategy[str]:

@@ -29,7 +29,7 @@ import numpy as np
 
 from taskrl.agents.hippo.agent import HiPPOAgent, HiPPOHyperparams
 from taskrl.agents.hippo.commitment import CommitmentStep, TimeCommitment
-from taskrl.config import HiPPOConfig, section
+from taskrl.config import DIAYNConfig, HiPPOConfig, section
 from taskrl.errors import TaskRLError
 from taskrl.rollout.episodes import run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
@@ -237,7 +237,7 @@ def load_pretrained_skills(run_dir: Path, seed: int | None = None) -> tuple[Any,
 
     run_dir = resolve_run_dir(run_dir, seed)
     source = load_config(run_dir)
-    if not isinstance(source, HiPPOConfig):
+    if not isinstance(source, (HiPPOConfig, DIAYNConfig)):
         raise TaskRLError(f"skills_from={run_dir} is a {source.algo} run; it must be a hippo or "
                           "diayn run")
     ckpts = list_checkpoints(run_dir / "checkpoints")

@@ -66,6 +66,7 @@ class HIROTrainer:
         c = cfg.high_period
         self.low = make_offpolicy_agent(cfg.agent, d + G, a, 0, cfg, seed=cfg.seed)
         self.high = make_offpolicy_agent(cfg.agent, d, G, 0, cfg, seed=cfg.seed + 1)
+        self.agent = self.low  # the attribute other trainers expose (both levels share settings)
         self.rng = np.random.default_rng(cfg.seed)
         self.low_buffer = RingBuffer(cfg.replay_size, {
             "obs": (d + G,), "actions": (a,), "rewards": (), "next_obs": (d + G,),
@@ -178,9 +179,11 @@ class HIROTrainer:
         self.env_steps += cfg.steps_per_loop * cfg.n_envs
         self.loops += 1
         metrics: dict[str, float] = {}
-        if self.env_steps >= cfg.warmup_steps and cfg.updates_per_loop > 0:
+        learn = self.env_steps >= cfg.warmup_steps and cfg.updates_per_loop > 0
+        if learn:
             low = self._batches(self.low_buffer, cfg.updates_per_loop)
             metrics.update({f"low/{k}": v for k, v in self.low.update_many(low).items()})
+        if learn and self.high_buffer.size > 0:  # (no segment may have ended yet)
             n_high = max(1, cfg.updates_per_loop // cfg.high_period)
             high = self._batches(self.high_buffer, n_high)
             if cfg.off_policy_correction:
