@@ -1,16 +1,28 @@
 """Sample efficiency of Generalized Hindsight on the point task families (thesis 001, Fig 3.4a/b).
 
-5 seeds × {none, random, advantage, air} on PointTrajectory and PointReacher, run as local
-processes through the ``taskrl train`` CLI. Writes ``benchmarks/results/gh_point.json``,
-``gh_point.md`` and one learning-curve PNG per env under ``benchmarks/results/gh_point/``.
+Per env, every strategy (PointTrajectory: none, random, advantage, air; PointReacher: also her)
+trains ``--seeds`` seeds as one vectorised group
+(:func:`taskrl.trainers.hindsight_vectorized.run_vectorized`: all seeds in one program, one
+ordinary run dir per seed), at the original settings (ORIGINALS.md: PointTrajectory 400-300 nets,
+batch 128, 100 updates per 75 env steps; PointReacher 300-300-300, batch 256, 100 updates per 20
+steps, replay 2000; rlkit's initialisation ``rlkit_init=true``; evaluation on the presets' 500
+fixed random tasks) to the presets' budgets (30k / 20k env steps; ``--steps`` overrides).
+Writes ``benchmarks/results/gh_point.json`` (per env and strategy ``final_return_mean``,
+``final_return_ci95`` — a Student-t 95 % interval over seeds — and
+``steps_fraction_to_none_final``: the eval step at which the strategy's mean curve first reaches
+None's final mean, over None's final step), ``gh_point.md`` and one learning-curve PNG per env
+under ``benchmarks/results/gh_point/``. Groups already trained are resumed or skipped, so a
+killed invocation continues where it stopped.
 
-Budget (to fit about an hour on 2 CPU cores): PointTrajectory uses the original SAC settings
-(400-300 nets, batch 128, 100 updates per 75 env steps) for 9000 env steps; PointReacher uses
-smaller nets than the original (128-128 instead of 300-300-300) and 40 instead of 100 updates
-per 20-step loop, for 8000 env steps — the original settings run ~17 env steps/s here.
+Cost on 2 CPU cores: about 1000 CPU-seconds per PointReacher seed per 10k env steps (the
+vectorised group does not make the updates cheaper on CPU: benchmarks/gh_vectorized.py), so
+PointReacher's 5 seeds x 5 strategies x 20k steps take about 14 hours and PointTrajectory's
+(cheaper updates, 1.3 per env step) about 2 more; on one GPU the seeds of a group share the
+device (``jax.vmap``).
 
-    python benchmarks/gh_point.py            # full (about an hour)
-    python benchmarks/gh_point.py --quick    # 1 seed, tiny budget: checks the script runs
+    python benchmarks/gh_point.py                 # full (hours; see above)
+    python benchmarks/gh_point.py --seeds 10
+    python benchmarks/gh_point.py --quick         # 2 seeds, tiny budget: checks the script runs
 """
 
 from __future__ import annotations
@@ -21,22 +33,25 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+from taskrl.trainers.hindsight_vectorized import run_vectorized
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
 from _results import write_results
-from _runs import run_queue, train_command
 
-STRATEGIES = ("none", "random", "advantage", "air")
-SETTINGS = {
-    "PointTrajectory": ("gh-pointtrajectory", ["total_steps=9000", "eval_every=750"]),
-    "PointReacher": ("gh-pointreacher", ["total_steps=8000", "eval_every=500", "hidden=128,128",
-                                         "updates_per_loop=40"]),
+STRATEGIES = {
+    "PointTrajectory": ("none", "random", "advantage", "air"),
+    "PointReacher": ("none", "random", "her", "advantage", "air"),
 }
-QUICK = ["total_steps=400", "warmup_steps=100", "eval_every=100", "updates_per_loop=5",
-         "hidden=32,32", "cache_size=20"]
+SETTINGS = {
+    "PointTrajectory": ("gh-pointtrajectory", ["rlkit_init=true"]),
+    "PointReacher": ("gh-pointreacher", ["rlkit_init=true"]),
+}
+QUICK = ["total_steps=200", "warmup_steps=100", "eval_every=100", "updates_per_loop=5",
+         "hidden=32,32", "cache_size=20", "eval_tasks=50", "rlkit_init=true"]
 
 
 def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float | None:
@@ -45,73 +60,89 @@ def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float 
     return float(steps[hit[0]]) if hit.size else None
 
 
-def run_all(root: Path, seeds: int, jobs: int, quick: bool) -> None:
-    commands = []
-    for env, (prefix, overrides) in SETTINGS.items():
-        for strategy in STRATEGIES:
-            for seed in range(seeds):
-                run_dir = root / env / strategy / f"seed{seed}"
-                if (run_dir / "checkpoints").exists():
-                    continue  # finished or resumable runs are not redone
-                commands.append(train_command(f"{prefix}-{strategy}", seed,
-                                              QUICK if quick else overrides, run_dir))
-    run_queue(commands, jobs)
+def ci95(x: np.ndarray) -> list[float] | None:
+    """Student-t 95 % confidence interval of the mean of ``x`` (None for one value)."""
+    if len(x) < 2:
+        return None
+    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    return [float(x.mean() - half), float(x.mean() + half)]
 
 
-def summarise(root: Path, seeds: int, wall_s: float, quick: bool) -> dict:
-    out: dict = {"seeds": seeds, "strategies": list(STRATEGIES), "wall_clock_s": round(wall_s, 1),
-                 "quick": quick, "settings": {k: v[1] for k, v in SETTINGS.items()},
+def overrides_for(env: str, quick: bool, steps: int | None) -> list[str]:
+    base = QUICK if quick else SETTINGS[env][1]
+    return [*base, f"total_steps={steps}"] if steps and not quick else list(base)
+
+
+def run_all(root: Path, seeds: int, quick: bool, steps: int | None) -> None:
+    for env, (prefix, _) in SETTINGS.items():
+        for strategy in STRATEGIES[env]:
+            print(f"{env} {strategy}: {seeds} seeds vectorised", flush=True)
+            run_vectorized(f"{prefix}-{strategy}", list(range(seeds)), root / env / strategy,
+                           overrides_for(env, quick, steps))
+
+
+def summarise(root: Path, seeds: int, wall_s: float, quick: bool, steps: int | None) -> dict:
+    out: dict = {"seeds": seeds, "strategies": STRATEGIES, "wall_clock_s": round(wall_s, 1),
+                 "quick": quick,
+                 "settings": {env: [SETTINGS[env][0], *overrides_for(env, quick, steps)]
+                              for env in SETTINGS},
                  "date": time.strftime("%Y-%m-%d"), "command": "python benchmarks/gh_point.py"
                  + (" --quick" if quick else ""), "envs": {}}
     for env in SETTINGS:
         curves = load_curves(find_run_dirs([root / env]))
-        by = {s: [c for c in curves if c.label == s] for s in STRATEGIES}
+        by = {s: [c for c in curves if c.label == s] for s in STRATEGIES[env]}
         none_steps, none_mean, _ = aggregate(by["none"])
         none_final = float(none_mean[-1])
         env_out = {}
         for s, group in by.items():
-            steps, mean, std = aggregate(group)
+            steps_s, mean, std = aggregate(group)
             finals = np.array([c.returns[-1] for c in group])
-            reach = steps_to_reach(steps, mean, none_final)
+            reach = steps_to_reach(steps_s, mean, none_final)
+            frac = None if reach is None else reach / float(none_steps[-1])
             env_out[s] = {
-                "final_eval_return_mean": float(finals.mean()),
-                "final_eval_return_std": float(finals.std()),
-                "final_env_steps": int(steps[-1]),
-                "steps_to_reach_none_final": reach,
-                "fraction_of_none_steps": None if reach is None else reach / float(none_steps[-1]),
-                "curve_steps": steps.tolist(), "curve_mean": mean.tolist(), "curve_std": std.tolist(),
+                "final_return_mean": float(finals.mean()), "final_return_ci95": ci95(finals),
+                "final_return_std": float(finals.std(ddof=1)) if len(finals) > 1 else None,
+                "final_returns": finals.tolist(), "final_env_steps": int(steps_s[-1]),
+                "steps_to_reach_none_final": reach, "steps_fraction_to_none_final": frac,
+                "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
+                "curve_std": std.tolist(),
             }
         out["envs"][env] = env_out
     return out
 
 
 def markdown(res: dict) -> str:
-    header = ("| env | strategy | final eval return (mean ± std) | env steps to reach None's final "
-              "| fraction of None's steps |")
+    header = ("| env | strategy | final eval return (mean, 95 % CI) | env steps to reach None's "
+              "final | fraction of None's steps |")
     intro = (f"Seeds: {res['seeds']}; wall-clock {res['wall_clock_s'] / 60:.1f} min; "
              f"command `{res['command']}`.")
     lines = [intro, "", header, "|---|---|---|---|---|"]
     for env, by in res["envs"].items():
         for s, r in by.items():
-            frac = "never" if r["fraction_of_none_steps"] is None else f"{r['fraction_of_none_steps']:.2f}"
-            reach = "—" if r["steps_to_reach_none_final"] is None else int(r["steps_to_reach_none_final"])
-            lines.append(f"| {env} | {s} | {r['final_eval_return_mean']:.2f} ± "
-                         f"{r['final_eval_return_std']:.2f} | {reach} | {frac} |")
+            frac = r["steps_fraction_to_none_final"]
+            frac = "never" if frac is None else f"{frac:.2f}"
+            reach = r["steps_to_reach_none_final"]
+            reach = "—" if reach is None else int(reach)
+            ci = r["final_return_ci95"]
+            ci = "—" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
+            lines.append(f"| {env} | {s} | {r['final_return_mean']:.2f} {ci} | {reach} | "
+                         f"{frac} |")
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--steps", type=int, default=None,
+                   help="total env steps of every run (default: the presets', 30k / 20k)")
     p.add_argument("--root", default="runs/bench-gh_point")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args()
-    seeds = 1 if args.quick else args.seeds
+    seeds = 2 if args.quick else args.seeds
     root = Path(args.root + ("-quick" if args.quick else ""))
     t0 = time.time()
-    run_all(root, seeds, args.jobs, args.quick)
-    res = summarise(root, seeds, time.time() - t0, args.quick)
+    run_all(root, seeds, args.quick, args.steps)
+    res = summarise(root, seeds, time.time() - t0, args.quick, args.steps)
     name = "gh_point_quick" if args.quick else "gh_point"
     write_results(name, res, markdown(res))
     write_report([root], RESULTS / name)

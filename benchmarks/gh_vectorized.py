@@ -10,9 +10,13 @@
    The budget is shortened (``--total-steps``, ``--warmup-steps``) so the whole benchmark
    takes at most about 15 minutes on 2 CPU cores; the network, batch, updates per loop and
    replay are the preset's (the original settings: 3x300 SAC, 100 updates per 20 steps).
-2. ``bf16``: one loop's 100 updates of the preset's SAC for N seeds in one vmapped call with
-   ``bf16_matmul`` off and on (same states, same batches): time and the relative difference
-   of the resulting Q-values and losses.
+   Both paths are compiled by an untimed one-loop warm-up run first (a long run pays the
+   compile once), and the timed training is interleaved in ``--segments`` pieces (the group
+   resumed to the next step, then each sequential run), so a change of the machine's load
+   hits both paths alike.
+2. ``updates``: ``--updates`` updates of the preset's SAC for N seeds: N sequential calls vs one
+   call with the seeds on ``lax.map`` / ``jax.vmap``, with ``bf16_matmul`` off and on (same
+   states, same batches): time, and the relative difference of the resulting Q-values.
 
     python benchmarks/gh_vectorized.py            # about 10-15 minutes on 2 cores
     python benchmarks/gh_vectorized.py --quick    # tiny nets and budget: checks it runs
@@ -21,6 +25,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -29,6 +34,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import Recorder, md_table
@@ -36,7 +42,7 @@ from _results import Recorder, md_table
 from taskrl.config import GHConfig, apply_overrides
 from taskrl.presets import get_preset
 from taskrl.run import Run, read_metrics
-from taskrl.trainers.hindsight_vectorized import run_vectorized
+from taskrl.trainers.hindsight_vectorized import resume_vectorized, run_vectorized
 
 PRESET = "gh-pointreacher-air"
 QUICK = ["hidden=32,32", "updates_per_loop=5", "cache_size=20", "eval_tasks=50"]
@@ -54,17 +60,50 @@ def final_return(run_dir: Path) -> float:
     return float([r for r in read_metrics(run_dir) if "eval_return" in r][-1]["eval_return"])
 
 
-def speedup(config: GHConfig, seeds: list[int], root: Path) -> dict:
+def _set_total_steps(run_dir: Path, config: GHConfig) -> None:
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+
+
+def speedup(config: GHConfig, seeds: list[int], root: Path, segments: int) -> dict:
+    """Both paths trained to the same steps in ``segments`` interleaved pieces after the
+    warm-up steps (each piece: the group resumed to the next step, then each sequential run
+    resumed to it), so a change of the machine's background load hits both alike."""
+    # Warm-up, untimed: one update loop of each path compiles every function at these shapes
+    # (what a long run pays once), so the timed runs compare the training itself.
+    short = replace(config, total_steps=config.warmup_steps + config.steps_per_loop)
     t0 = time.perf_counter()
-    vec_dirs = run_vectorized(config, seeds, root / "vectorized")
-    vec_s = time.perf_counter() - t0
-    seq_s, seq_dirs = 0.0, []
-    for s in seeds:
+    run_vectorized(short, seeds, root / "warmup-vectorized")
+    warm_vec = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    Run.create(replace(short, seed=seeds[0]), root / "warmup-single").train(progress=False)
+    warm_single = time.perf_counter() - t0
+    spl = config.steps_per_loop
+    grid = np.linspace(config.warmup_steps, config.total_steps, segments + 1)
+    ends = sorted({int(np.ceil(x / spl) * spl) for x in grid} | {config.total_steps})
+    vec_dirs = [root / "vectorized" / f"seed{s}" for s in seeds]
+    seq_dirs = [root / "sequential" / f"seed{s}" for s in seeds]
+    vec_s, seq_s, pieces = 0.0, 0.0, []
+    for k, end in enumerate(ends):
+        cfg = replace(config, total_steps=end)
         t0 = time.perf_counter()
-        run = Run.create(replace(config, seed=s), root / "sequential" / f"seed{s}")
-        run.train(progress=False)
-        seq_s += time.perf_counter() - t0
-        seq_dirs.append(run.run_dir)
+        if k == 0:
+            run_vectorized(cfg, seeds, root / "vectorized")
+        else:
+            for s, d in zip(seeds, vec_dirs, strict=True):
+                _set_total_steps(d, replace(cfg, seed=s))
+            resume_vectorized(vec_dirs)
+        v = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for s, d in zip(seeds, seq_dirs, strict=True):
+            if k == 0:
+                Run.create(replace(cfg, seed=s), d).train(progress=False)
+            else:
+                _set_total_steps(d, replace(cfg, seed=s))
+                Run.resume(d).train(progress=False)
+        q = time.perf_counter() - t0
+        vec_s, seq_s = vec_s + v, seq_s + q
+        pieces.append({"to_env_step": end, "vectorized_s": round(v, 1),
+                       "sequential_s": round(q, 1), "load": [round(x, 2) for x in os.getloadavg()]})
     # The group's loop: collect and update are shared by its seeds, relabeling is per seed
     # (as in a sequential seed's loop), so a group loop is collect + update + every relabel.
     vec_rows = [[r for r in read_metrics(d) if "q_loss" in r][1:] for d in vec_dirs]
@@ -79,56 +118,71 @@ def speedup(config: GHConfig, seeds: list[int], root: Path) -> dict:
         "vectorized_speedup": round(seq_s / vec_s, 3),
         "steady_state_loop_speedup": round(seq_loop / vec_loop, 3),
         "vectorized_wall_s": round(vec_s, 1), "sequential_wall_s": round(seq_s, 1),
+        "pieces": pieces,
+        "warmup_wall_s": {"vectorized": round(warm_vec, 1), "single": round(warm_single, 1)},
         "vectorized_loop_s": round(vec_loop, 3), "sequential_loop_s_sum": round(seq_loop, 3),
         "final_eval_return_vectorized": fin_vec, "final_eval_return_sequential": fin_seq,
         "final_eval_return_max_abs_diff": float(np.max(np.abs(np.subtract(fin_vec, fin_seq)))),
     }
 
 
-def bf16_check(config: GHConfig, n_seeds: int, repeats: int) -> dict:
-    """One loop's updates for ``n_seeds`` in one vmapped call, f32 vs bf16 layers."""
+def update_check(config: GHConfig, n_seeds: int, updates: int, repeats: int) -> dict:
+    """``updates`` updates of the preset's SAC for ``n_seeds`` seeds: sequential single-seed
+    calls vs one call with the seeds on ``lax.map`` / ``jax.vmap``, float32 and bf16 layers
+    (same states, same batches; medians of ``repeats`` interleaved calls)."""
     import jax
 
     from taskrl.agents.offpolicy import make_offpolicy_agent
     from taskrl.trainers.hindsight_vectorized import _stack
 
     rng = np.random.default_rng(0)
-    u, b = config.updates_per_loop, config.batch_size
+    u, b = updates, config.batch_size
     batches = {"obs": rng.uniform(-1, 1, (n_seeds, u, b, 5)).astype(np.float32),
                "actions": rng.uniform(-1, 1, (n_seeds, u, b, 2)).astype(np.float32),
                "rewards": rng.normal(-1, 0.5, (n_seeds, u, b)).astype(np.float32),
                "next_obs": rng.uniform(-1, 1, (n_seeds, u, b, 5)).astype(np.float32),
                "terminated": np.zeros((n_seeds, u, b), np.float32),
                "tasks": rng.uniform(0, 1, (n_seeds, u, b, 6)).astype(np.float32)}
+    per_seed = [{k: v[i] for k, v in batches.items()} for i in range(n_seeds)]
     mask = np.ones(n_seeds, bool)
-    out = {}
+    calls, q_values = {}, {}
     for bf16 in (False, True):
         cfg = replace(config, bf16_matmul=bf16)
         agents = [make_offpolicy_agent("sac", 5, 2, 6, cfg, s) for s in range(n_seeds)]
-        update, _ = agents[0].group_functions()
         states = _stack([a.state for a in agents])
-        new, metrics = update(states, batches, mask)  # compile
-        jax.block_until_ready(new)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            new, metrics = update(states, batches, mask)
-            jax.block_until_ready(new)
-            times.append(time.perf_counter() - t0)
-        q = np.asarray(jax.vmap(agents[0].q.apply)(
+        tag = "bf16" if bf16 else "f32"
+        single = agents[0]._update_many
+
+        def sequential(agents=agents, single=single):
+            return [single(a.state, bt)[0] for a, bt in zip(agents, per_seed, strict=True)]
+
+        calls[f"sequential_{tag}"] = sequential
+        for axis in ("map", "vmap"):
+            update, _ = agents[0].group_functions(axis)
+            calls[f"{axis}_{tag}"] = (lambda update=update, states=states:
+                                      update(states, batches, mask)[0])
+        new = calls[f"map_{tag}"]()
+        q_values[tag] = np.asarray(jax.vmap(agents[0].q.apply)(
             new.critic, batches["obs"][:, 0], batches["tasks"][:, 0], batches["actions"][:, 0]))
-        out["bf16" if bf16 else "f32"] = {
-            "update_call_s": float(np.median(times)), "q": q,
-            "metrics": {k: np.asarray(v).tolist() for k, v in metrics.items()}}
-    f32, bf = out["f32"], out["bf16"]
-    rel_q = float(np.max(np.abs(bf["q"] - f32["q"])) / np.max(np.abs(f32["q"])))
+    for fn in calls.values():  # compile
+        jax.block_until_ready(fn())
+    times: dict[str, list[float]] = {k: [] for k in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[name].append(time.perf_counter() - t0)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    rel_q = float(np.max(np.abs(q_values["bf16"] - q_values["f32"]))
+                  / np.max(np.abs(q_values["f32"])))
     return {
         "seeds": n_seeds, "updates_per_call": u, "batch_size": b, "hidden": list(config.hidden),
-        "f32_update_call_s": round(f32["update_call_s"], 3),
-        "bf16_update_call_s": round(bf["update_call_s"], 3),
-        "bf16_speedup": round(f32["update_call_s"] / bf["update_call_s"], 3),
-        "q_max_rel_diff_after_one_loop": rel_q,
-        "q_loss_f32": f32["metrics"]["q_loss"], "q_loss_bf16": bf["metrics"]["q_loss"],
+        "call_s": {k: round(v, 4) for k, v in med.items()},
+        "map_vs_sequential_f32": round(med["sequential_f32"] / med["map_f32"], 3),
+        "vmap_vs_sequential_f32": round(med["sequential_f32"] / med["vmap_f32"], 3),
+        "bf16_speedup_map": round(med["map_f32"] / med["map_bf16"], 3),
+        "bf16_speedup_sequential": round(med["sequential_f32"] / med["sequential_bf16"], 3),
+        "q_max_rel_diff_bf16_vs_f32": rel_q,
     }
 
 
@@ -137,7 +191,11 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--total-steps", type=int, default=600)
     p.add_argument("--warmup-steps", type=int, default=200)
-    p.add_argument("--bf16-repeats", type=int, default=3)
+    p.add_argument("--updates", type=int, default=20,
+                   help="updates per call in the update timing (part 2)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--segments", type=int, default=4,
+                   help="interleaved pieces of the timed training after the warm-up steps")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--keep", action="store_true", help="keep the run dirs (default: deleted)")
     args = p.parse_args()
@@ -152,27 +210,36 @@ def main() -> None:
     root = Path(tempfile.mkdtemp(prefix="gh_vectorized-"))
     try:
         res = {"preset": PRESET, "overrides": overrides, "seeds": seeds, "quick": args.quick}
-        res.update(speedup(config, seeds, root))
-        res["bf16"] = bf16_check(config, len(seeds), 1 if args.quick else args.bf16_repeats)
+        res.update(speedup(config, seeds, root, 1 if args.quick else args.segments))
+        res["updates"] = update_check(config, len(seeds), 2 if args.quick else args.updates,
+                                      1 if args.quick else args.repeats)
     finally:
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)
-    bf = res["bf16"]
+    up = res["updates"]
     body = [
         (f"{len(seeds)} seeds of `{PRESET}` ({' '.join(overrides)}), vectorised in one "
-         f"program vs {len(seeds)} sequential runs, side by side in one process."), "",
+         f"program vs {len(seeds)} sequential runs, side by side in one process (both paths "
+         "compiled by an untimed warm-up run first; the timed training interleaved in "
+         f"{len(res['pieces'])} pieces)."), "",
         md_table(["measure", "value"], [
-            ["vectorized_speedup (sequential wall / vectorised wall, compile included)",
-             res["vectorized_speedup"]],
+            ["vectorized_speedup (sequential wall / vectorised wall)", res["vectorized_speedup"]],
             ["steady-state train-loop speedup", res["steady_state_loop_speedup"]],
             ["vectorised wall s", res["vectorized_wall_s"]],
             ["sequential wall s", res["sequential_wall_s"]],
-            ["max |final eval return vectorised − sequential|",
+            ["max abs. final eval return difference, vectorised vs sequential",
              f"{res['final_eval_return_max_abs_diff']:.2e}"],
-            ["bf16 / f32 update call s", f"{bf['bf16_update_call_s']} / {bf['f32_update_call_s']}"],
-            ["bf16 speedup of the vmapped update", bf["bf16_speedup"]],
-            ["max rel. Q difference after one loop (bf16 vs f32)",
-             f"{bf['q_max_rel_diff_after_one_loop']:.2e}"],
+        ]), "",
+        (f"Update calls ({up['updates_per_call']} updates x {up['seeds']} seeds, batch "
+         f"{up['batch_size']}, hidden {up['hidden']}), median seconds:"), "",
+        md_table(["call", "seconds"], sorted(up["call_s"].items())), "",
+        md_table(["ratio", "value"], [
+            ["lax.map group vs sequential (f32)", up["map_vs_sequential_f32"]],
+            ["jax.vmap group vs sequential (f32)", up["vmap_vs_sequential_f32"]],
+            ["bf16 speedup (lax.map group)", up["bf16_speedup_map"]],
+            ["bf16 speedup (sequential)", up["bf16_speedup_sequential"]],
+            ["max rel. Q difference after the updates, bf16 vs f32",
+             f"{up['q_max_rel_diff_bf16_vs_f32']:.2e}"],
         ]),
     ]
     rec.write(res, body)

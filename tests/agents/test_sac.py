@@ -235,3 +235,38 @@ def test_load_state_leaves_rejects_wrong_checkpoint(fresh, trained):
     # A rejected load leaves the state untouched.
     for x, y in zip(agent.state_leaves(), good, strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+# ---- rlkit's initialisation (issue 15 item 2) and bf16 layers -------------------------------
+def test_rlkit_init_matches_the_original_code() -> None:
+    """rlkit's Mlp / TanhGaussianPolicy / FlattenMlp: hidden weights U(±1/√f) with f the
+    torch weight's size(0) (the layer's output width), hidden biases 0.1, output layers
+    U(±1e-3) (policy) and U(±3e-3) (Q); the untrained policy then acts near 0."""
+    hp = SACHyperparams(hidden=(64, 48), rlkit_init=True)
+    agent = SACAgent(5, 2, 6, hp, seed=0)
+    pi = agent.state.actor["params"]["MLP_0"]
+    q = agent.state.critic["params"]["MLP_0"]
+    for params, out_scale in ((pi, 1e-3), (q, 3e-3)):
+        for i, width in enumerate(hp.hidden):
+            kernel = np.asarray(params[f"Dense_{i}"]["kernel"])
+            assert np.abs(kernel).max() <= 1 / np.sqrt(width)
+            assert np.abs(kernel).max() > 0.9 / np.sqrt(width)  # uniform: reaches the bound
+            np.testing.assert_array_equal(params[f"Dense_{i}"]["bias"], np.float32(0.1))
+        last = params[f"Dense_{len(hp.hidden)}"]
+        for name in ("kernel", "bias"):
+            assert 0 < np.abs(np.asarray(last[name])).max() <= out_scale
+    obs = np.random.default_rng(0).uniform(-1, 1, (100, 5)).astype(np.float32)
+    z = np.random.default_rng(1).uniform(0, 1, (100, 6)).astype(np.float32)
+    assert np.abs(agent.act(obs, z, deterministic=True)).max() < 0.02
+    default = SACAgent(5, 2, 6, SACHyperparams(hidden=(64, 48)), seed=0)
+    assert np.abs(default.act(obs, z, deterministic=True)).max() > 0.1  # Flax's default
+
+
+def test_bf16_layers_keep_float32_parameters_and_outputs() -> None:
+    hp = SACHyperparams(hidden=HIDDEN, bf16_matmul=True)
+    agent = SACAgent(1, 1, 1, hp, seed=0)
+    assert {np.asarray(x).dtype for x in jax.tree_util.tree_leaves(agent.state.actor)} == {
+        np.dtype(np.float32)}
+    metrics = agent.update_many(bandit_batches(np.random.default_rng(0), 4, 32))
+    assert all(np.isfinite(v) for v in metrics.values())
+    assert agent.value(OBS1, Z_GRID).dtype == np.float32

@@ -87,3 +87,50 @@ def test_gym_family_resume_matches_uninterrupted_run(full_and_resumed, resumed_m
     full, resumed = full_and_resumed(cfg)
     resumed.train(progress=False)
     assert resumed_metrics(resumed.run_dir) == resumed_metrics(full.run_dir)
+
+
+# ---- evaluation tasks and relabeler diagnostics (issue 15 items 2, 3) ----------------------
+def test_eval_tasks_field_sets_the_number_of_eval_tasks() -> None:
+    default = HindsightTrainer(replace(TINY, relabeler="none").validate())
+    np.testing.assert_array_equal(default.eval_tasks, default.family.eval_tasks())  # old runs
+    assert len(default.eval_tasks) == default.family.n_eval_tasks == 25
+    many = HindsightTrainer(replace(TINY, relabeler="none", eval_tasks=60).validate())
+    assert many.eval_tasks.shape == (60, many.family.task_dim)
+    assert len(np.unique(many.eval_tasks, axis=0)) == 60
+    assert many.family.n_eval_tasks == 25  # the family's own default is left alone
+    result = many.evaluate()
+    assert len(result["eval_returns"]) == 60
+    assert result["eval_return"] == pytest.approx(np.mean(result["eval_returns"]))
+    assert many.evaluate() == result  # fixed tasks, reseeded envs
+
+
+def test_fig3_4_presets_evaluate_on_500_tasks() -> None:
+    from taskrl.presets import PRESETS
+
+    names = [n for n in PRESETS if n.startswith(("gh-pointreacher", "gh-pointtrajectory"))]
+    assert names and all(PRESETS[n][0].eval_tasks == 500 for n in names)
+
+
+class _Diagnosing:
+    """A relabeler with diagnostics (plan 4 interface 1)."""
+
+    name = "fake"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def select(self, trajectories, ctx):
+        self.calls += 1
+        return [[] for _ in trajectories]
+
+    def diagnostics(self) -> dict[str, float]:
+        return {"own_task_share": 0.25 * self.calls, "broken": float("nan")}
+
+
+def test_relabeler_diagnostics_are_logged_as_relabel_metrics() -> None:
+    trainer = HindsightTrainer(replace(TINY, relabeler="none").validate())
+    trainer.relabeler = _Diagnosing()
+    metrics = trainer.train_loop()
+    assert metrics["relabel/own_task_share"] == 0.25
+    assert "relabel/broken" not in metrics  # a non-finite diagnostic never stops a run
+    assert trainer.train_loop()["relabel/own_task_share"] == 0.5
