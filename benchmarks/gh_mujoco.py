@@ -15,10 +15,12 @@ budget; the thesis reports as few as 0.2; None if never reached), the mean curve
 ``relabel_fraction_of_train_time`` (the relabeler's share of collect + relabel + update time, from
 the runs' ``time/*`` metrics).
 
-Budget: 150k env steps per run, sized to about an hour with 2 jobs on 2 idle cores (measured
-per 1000 env steps on one core: HalfCheetah ≈ 1.1 s, Ant ≈ 1.5 s and ≈ 3 s with AIR, whose Ant
-reward is not linear in z; one evaluation of 25 × 1000 steps ≈ 2 s / 8 s). It is ~15 % of the
-1M-step preset budget and far below the thesis' curves, so it measures early learning only.
+Budget: 150k env steps per run, evaluation every 15k, sized to about an hour with 2 jobs on 2
+idle cores. Measured CPU time (all threads) per 1000 env steps at the preset settings: HalfCheetah
+≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR (Ant's reward is not linear in z;
+AIR uses its compact reward inputs); one evaluation (25 × 1000 steps) ≈ 2.5 s / 8 s. Total
+≈ 6300 CPU-s + checkpoints ≈ 1 h on 2 cores. 150k is 15 % of the presets' 1M steps and far
+below the thesis' curves, so this measures early learning only.
 
     python benchmarks/gh_mujoco.py            # full (about an hour on 2 idle cores)
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
@@ -45,7 +47,10 @@ STRATEGIES = ("none", "random", "advantage", "air")
 FAMILIES = {"HalfCheetahMultiObjective": "gh-halfcheetahmultiobjective",
             "AntDirection": "gh-antdirection"}
 TOTAL_STEPS, EVAL_EVERY = 150_000, 15_000
-FULL = [f"total_steps={TOTAL_STEPS}", f"eval_every={EVAL_EVERY}", "checkpoint_every=50000"]
+FULL = [f"total_steps={TOTAL_STEPS}", f"eval_every={EVAL_EVERY}", "checkpoint_every=50000",
+        f"replay_size={2 * TOTAL_STEPS}"]
+"""``replay_size`` = what 150k steps store (original + one relabeled copy), so nothing is evicted
+(as with the preset's 1e6) but checkpoints are 3x smaller (an Ant 1e6 buffer is ~0.9 GB)."""
 QUICK = ["total_steps=1200", "steps_per_loop=200", "warmup_steps=400", "eval_every=600",
          "checkpoint_every=1200", "updates_per_loop=5", "hidden=32,32", "cache_size=10",
          "n_candidates=10", "replay_size=10000"]

@@ -24,14 +24,16 @@ with its (untrained) policy; SB3's policy sees [achieved_goal, desired_goal, obs
 Evaluation (the same function for both): the deterministic policy on the 25 fixed goals of
 ``FetchReachGoal.eval_tasks()``; success = FetchReach's ``is_success`` at the last step. Train
 wall-clock excludes evaluation and includes JAX compilation. Runs one library at a time
-(seed-interleaved) so they never share the cores.
+(seed-interleaved) so they never share the cores. Wall-clock ratios need a quiet machine: under a
+load of ~10 on the 2 cores, SB3's torch (2 threads) took ~0.4 s per gradient step here, against
+~15 ms in the quiet parity runs (benchmarks/results/parity.md).
 
 JSON: per library the curves (success vs env steps and vs train wall-clock, mean and std over
 seeds), final success, train wall-clock; ``success_ratio_vs_sb3`` (taskrl's final mean success ÷
 SB3's) and ``wallclock_ratio_vs_sb3`` (taskrl's mean train wall-clock ÷ SB3's). The issue's goal:
 the same success at equal env steps in at most half SB3's wall-clock. PNG: both curves.
 
-    python benchmarks/her_vs_sb3.py            # 3 seeds x 10k env steps (~30 min on 2 idle cores)
+    python benchmarks/her_vs_sb3.py            # 3 seeds x 10k env steps (~20 min on 2 idle cores)
     python benchmarks/her_vs_sb3.py --quick    # 1 seed x 1500 env steps: checks the script runs
 """
 
@@ -230,6 +232,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--steps", type=int, default=10_000)
     p.add_argument("--eval-every", type=int, default=1000)
+    p.add_argument("--torch-threads", type=int, default=None,
+                   help="torch threads of SB3 (default: torch's own, the cores)")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args()
     name = "her_vs_sb3_quick" if args.quick else "her_vs_sb3"
@@ -241,6 +245,9 @@ def main() -> None:
     import torch
 
     from taskrl.tasks import make_family
+
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
 
     family = make_family("FetchReachGoal")
     goals = family.eval_tasks()
