@@ -352,6 +352,18 @@ class DIAYNConfig(RunConfig, HiPPOHyperparams):
     """What q(z|s) sees: ``robot`` (the robot-only observation, the first ``robot_obs_dim``
     entries) or ``com`` (the last two entries: the ground-truth position an env appends with
     ``com_obs=true``, DIAYN's "x-y prior")."""
+    mi_bonus: str = "discriminator"
+    """``discriminator``: DIAYN's log q(z|s') − log p(z); ``grid``: SNN4HRL's (Florensa et al.
+    2017) mutual-information bonus log p̂(z | cell(s')) − log p(z), p̂ the empirical skill
+    distribution of the iteration's visits to each ``grid_cell``-sized cell of the
+    ``disc_input`` coordinates (use ``disc_input=com``: the centre-of-mass grid)."""
+    mi_coef: float = 1.0
+    """Weight α of the mutual-information bonus."""
+    grid_cell: float = 1.0
+    """``mi_bonus=grid``: side of the square cells."""
+    speed_reward_coef: float = 0.0
+    """Weight of SNN4HRL's proxy reward, the distance the ``disc_input`` coordinates move per
+    step (with ``disc_input=com``: the centre of mass's speed × dt); 0 = pure skill discovery."""
 
     def validate(self) -> DIAYNConfig:
         from taskrl.tasks.registry import check_env_name
@@ -366,6 +378,9 @@ class DIAYNConfig(RunConfig, HiPPOHyperparams):
             raise TaskRLError("n_envs * rollout_length must be >= n_minibatches")
         if self.disc_input not in ("robot", "com"):
             raise TaskRLError(f"disc_input={self.disc_input!r} is unknown; valid: robot, com")
+        if self.mi_bonus not in ("discriminator", "grid"):
+            raise TaskRLError(f"mi_bonus={self.mi_bonus!r} is unknown; valid: discriminator, "
+                              "grid")
         return self
 
 
@@ -540,7 +555,8 @@ FIELD_RANGES: dict[str, Range] = {
     "mlsh_period": POSITIVE, "mlsh_warmup": NON_NEGATIVE,
     # DIAYNConfig
     "disc_hidden": POSITIVE, "disc_lr": POSITIVE, "disc_updates": POSITIVE,
-    "disc_batch_size": POSITIVE,
+    "disc_batch_size": POSITIVE, "mi_coef": NON_NEGATIVE, "grid_cell": POSITIVE,
+    "speed_reward_coef": NON_NEGATIVE,
     # OptionCriticConfig
     "n_options": POSITIVE, "option_epsilon": UNIT, "termination_reg": NON_NEGATIVE,
     "termination_coef": NON_NEGATIVE,

@@ -83,7 +83,9 @@ CASES: dict[str, list[Any]] = {
     "hippo": [lambda: _on_policy("hippo-snakegather-quick"),
               lambda: replace(_on_policy("mlsh-snakegather-quick"), mlsh_period=2,
                               mlsh_warmup=1)],
-    "diayn": [lambda: _on_policy("diayn-snakegather-quick", disc_updates=2, disc_batch_size=4)],
+    "diayn": [lambda: _on_policy("diayn-snakegather-quick", disc_updates=2, disc_batch_size=4),
+              lambda: replace(_on_policy("snn-snakegather-quick"), env="SnakeGather:walls=false,"
+                              "n_apples=0,n_bombs=0,max_episode_steps=30,com_obs=true")],
     "option_critic": [lambda: replace(_on_policy("oc-snakegather-quick"), n_options=2)],
     "hiro": [lambda: _hiro("td3", "hiro-snakegather-quick"),
              lambda: _hiro("sac", "hiro-noxy-snakegather-quick")],

@@ -454,7 +454,8 @@ _BAD_NAMES = {"agent": ["", "ppo", "sacc"], "relabeler": ["", "best", "AIR"],
                   "", "Nope", ":", "PointReacher:bogus=1", "SnakeGather:max_episode_steps=x",
                   "Hopper-v5:no_such_kwarg=1"],
               "skills_from": ["/no/such/run"], "schedule": ["", "MLSH", "options"],
-              "disc_input": ["", "xy", "ROBOT"], "goal_space": ["", "xy", "COM"]}
+              "disc_input": ["", "xy", "ROBOT"], "goal_space": ["", "xy", "COM"],
+              "mi_bonus": ["", "snn", "GRID"]}
 
 
 def _out_of_range(rng: Range, integer: bool) -> st.SearchStrategy[str]:

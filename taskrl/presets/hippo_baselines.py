@@ -2,12 +2,16 @@
 MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfCheetah Block.
 
 * ``diayn-<env>``: DIAYN pre-training of 6 skills in the wall-free variant of the env
-  (``walls=false``; Gather also without objects). The thesis trains its Block skills this way;
-  its Gather skills came from an SNN (Florensa et al. 2017), not built here: the Gather presets
-  use DIAYN skills instead.
-* ``hippo-finetune-<env>`` (Fig 2.6): HiPPO fine-tunes the skills of the newest
-  ``runs/diayn-<env>`` run of the same seed (``skills_from``; override it with a run dir) on the
-  env with the centre-of-mass velocity penalty (``com_velocity_penalty``);
+  (``walls=false``; Gather also without objects), as the thesis trains its Block skills.
+* ``snn-snakegather`` / ``snn-antgather``: SNN4HRL skills (Florensa et al. 2017), as the thesis
+  takes its Gather skills: 6 skills in the wall-free, object-free Gather with the position
+  appended (``com_obs=true``), the mutual-information bonus on a grid of centre-of-mass cells
+  (``mi_bonus=grid``, cells of :data:`SNN_GRID_CELL`, weight :data:`SNN_MI_COEF`) plus the proxy
+  reward of the centre of mass's speed (``speed_reward_coef`` = 1 / dt: units per second).
+* ``hippo-finetune-<env>`` (Fig 2.6): HiPPO fine-tunes the pretrained skills — the newest
+  ``runs/diayn-<env>`` (Block) or ``runs/snn-<env>`` (Gather) run of the same seed
+  (``skills_from``; override it with a run dir) — on the env with the centre-of-mass velocity
+  penalty (``com_velocity_penalty``);
   ``hippo-fixedskills-<env>``: the same with ``train_skills=false`` (a manager trained with PPO
   over fixed skills).
 * ``mlsh-<env>`` (Fig 2.5): HiPPO's networks under MLSH's schedule (``schedule=mlsh``: a new
@@ -44,6 +48,16 @@ HIRO_GOAL_DIMS = {"SnakeGather": 5, "AntGather": 13, "HopperBlock": 5, "HalfChee
 """``hiro-noxy-*`` goal space: the leading robot-observation entries that are positions (qpos
 without x, y: Snake heading + 4 joints; Ant z, orientation, 8 joints; Hopper z, angles;
 HalfCheetah z, angles)."""
+
+SNN_GRID_CELL = 1.0
+"""Side of the SNN bonus' centre-of-mass cells (our choice; the Gather objects sit 2 apart)."""
+
+SNN_MI_COEF = 0.5
+"""Weight of the SNN mutual-information bonus against the speed reward (our choice)."""
+
+SNN_SPEED_COEF = {"SnakeGather": 25.0, "AntGather": 20.0}
+"""1 / dt of each Gather robot (Snake: 4 × 0.01 s, Ant: 5 × 0.01 s): the proxy reward in units
+per second."""
 
 DIAYN_ITERATIONS = 500
 """Iterations of DIAYN pre-training at the full budget (our choice)."""
@@ -93,18 +107,26 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             length = "200k env steps" if quick else f"{DIAYN_ITERATIONS} iterations"
             add(DIAYNConfig(preset=diayn, env=wall_free(env, h), **diayn_budget),
                 f"DIAYN: 6 skills for {env} in its wall-free variant ({length})")
+            source = diayn
+            if "Gather" in env:
+                source = f"snn-{key}{suffix}"
+                add(DIAYNConfig(preset=source, env=wall_free(env, h) + ",com_obs=true",
+                                disc_input="com", mi_bonus="grid", grid_cell=SNN_GRID_CELL,
+                                mi_coef=SNN_MI_COEF, speed_reward_coef=SNN_SPEED_COEF[env],
+                                **diayn_budget),
+                    f"SNN4HRL: 6 skills for {env}, grid MI bonus + speed, wall-free ({length})")
             fine = HiPPOConfig(preset=f"hippo-finetune-{key}{suffix}", env=penalised(env, h),
-                               skills_from=f"runs/{diayn}", **budget)
-            add(fine, f"Fig 2.6: HiPPO fine-tunes the {diayn} skills on {env} with the "
+                               skills_from=f"runs/{source}", **budget)
+            add(fine, f"Fig 2.6: HiPPO fine-tunes the {source} skills on {env} with the "
                       f"velocity penalty, {what}")
             add(replace(fine, preset=f"hippo-fixedskills-{key}{suffix}", train_skills=False),
-                f"Fig 2.6: PPO manager over the fixed {diayn} skills on {env} with the velocity "
+                f"Fig 2.6: PPO manager over the fixed {source} skills on {env} with the velocity "
                 f"penalty, {what}")
             add(HiPPOConfig(preset=f"mlsh-{key}{suffix}", env=_env(env, h), schedule="mlsh",
                             **budget),
                 f"Fig 2.5: MLSH schedule (60 / 20 warm-up / 40 joint) on {env}, {what}")
             add(replace(fine, preset=f"mlsh-finetune-{key}{suffix}", schedule="mlsh"),
-                f"Fig 2.6: MLSH schedule from the {diayn} skills on {env} with the velocity "
+                f"Fig 2.6: MLSH schedule from the {source} skills on {env} with the velocity "
                 f"penalty, {what}")
             oc_budget = {**budget, "rollout_length": 32 if not quick else budget["rollout_length"]}
             add(OptionCriticConfig(preset=f"oc-{key}{suffix}", env=_env(env, h), **oc_budget),

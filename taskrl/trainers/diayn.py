@@ -13,13 +13,23 @@ ended), and the skills and the latent baseline b(s, z) learn with HiPPO's PPO up
 underneath, as the issue allows). After each policy update the discriminator takes
 ``disc_updates`` Adam steps of cross-entropy on the iteration's (s_{t+1}, z).
 
+SNN skills (Florensa et al. 2017, "Stochastic Neural Networks for Hierarchical RL"; thesis
+001 §2.6's Gather skills) are the same loop with ``mi_bonus=grid``: the network is already
+theirs (a categorical latent held for the episode, integrated bilinearly with the observation),
+the discriminator gives way to their mutual-information bonus on a grid of centre-of-mass
+positions, r_t = α (log p̂(z_t | cell(s_{t+1})) − log p(z)) with p̂(z | c) = n(c, z) / n(c) the
+skills' visit counts of cell c in this iteration's batch, plus the proxy reward
+``speed_reward_coef`` · ‖Δ position‖ per step (their "speed of the centre of mass"; use
+``disc_input=com`` on an env with ``com_obs=true``).
+
 Approximation: at a time-limit truncation where the commitment count also ends, the agent
 bootstraps with the manager's mixture E_z b(s', z) instead of b(s', z_t) (HiPPO's own rule; the
 skill would go on under DIAYN): about one truncation in p̄.
 
 Evaluation: every skill in turn for ``eval_episodes`` episodes each (deterministic mean action)
 on the training env; ``eval_return`` is the mean intrinsic return per episode, also logged:
-``eval_disc_accuracy`` (how often q's argmax names the skill on the visited states; chance is
+``eval_disc_accuracy`` (how often q's argmax — with ``mi_bonus=grid`` the most frequent skill
+of the cell over the evaluation's visits — names the skill on the visited states; chance is
 1/n) and ``eval_env_return`` (the env's own reward).
 """
 
@@ -64,12 +74,28 @@ class DIAYNTrainer(HiPPOTrainer):
             return obs[..., : self.agent.robot_obs_dim]
         return obs[..., -2:]
 
+    def intrinsic_reward(self, feats: np.ndarray, z: np.ndarray,
+                         prev_feats: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward, correct)`` for next-state features ``feats (..., f)`` under skills
+        ``z (...)``: α · (DIAYN's or SNN's bonus) [+ the proxy speed reward from
+        ``prev_feats``]; ``correct``: whether the estimate's most likely skill is z."""
+        cfg = self.config
+        if cfg.mi_bonus == "discriminator":
+            bonus, correct = self.disc.reward(feats, z)
+        else:
+            bonus, correct = grid_bonus(feats, z, cfg.n_skills, cfg.grid_cell)
+        r = cfg.mi_coef * bonus
+        if cfg.speed_reward_coef > 0 and prev_feats is not None:
+            r = r + cfg.speed_reward_coef * np.linalg.norm(feats - prev_feats, axis=-1)
+        return r.astype(np.float32), correct
+
     def collect_rollout(self) -> tuple[dict[str, np.ndarray], list[float]]:
         """``rollout_length`` steps with one skill per episode; rewards are DIAYN's."""
         cfg = self.config
         buf: dict[str, list] = {k: [] for k in _ROLLOUT_KEYS}
         finished: list[float] = []
-        results, next_feats, env_rewards = [], [], []
+        results, next_feats, prev_feats, env_rewards = [], [], [], []
         no_decision = np.zeros(cfg.n_envs, bool)
         for _ in range(cfg.rollout_length):
             step = self.next_step
@@ -77,6 +103,7 @@ class DIAYNTrainer(HiPPOTrainer):
                 self.obs, step.time_remaining, no_decision, self.z, self.rng)
             res = self.sampler.step(actions, self.act_low, self.act_high)
             results.append(res)
+            prev_feats.append(self.features(self.obs))
             next_feats.append(self.features(res.final_obs))
             env_rewards.append(res.rewards)
             dones = res.dones
@@ -92,7 +119,8 @@ class DIAYNTrainer(HiPPOTrainer):
             self.next_step = self.commitment.step()
         rollout = {k: np.stack(v) for k, v in buf.items()}
         feats = np.stack(next_feats)
-        rollout["rewards"], correct = self.disc.reward(feats, rollout["z"])
+        rollout["rewards"], correct = self.intrinsic_reward(feats, rollout["z"],
+                                                            np.stack(prev_feats))
         # episode returns in intrinsic reward (the sampler's are the env's)
         ret = getattr(self, "_intrinsic_returns", np.zeros(cfg.n_envs))
         for t in range(cfg.rollout_length):
@@ -115,8 +143,9 @@ class DIAYNTrainer(HiPPOTrainer):
         rollout, finished = self.collect_rollout()
         metrics = self.agent.update(rollout)
         last = self._last
-        metrics.update(self.disc.update(last["feats"], last["z"], cfg.disc_updates,
-                                        cfg.disc_batch_size))
+        if cfg.mi_bonus == "discriminator":
+            metrics.update(self.disc.update(last["feats"], last["z"], cfg.disc_updates,
+                                            cfg.disc_batch_size))
         self.env_steps += cfg.rollout_length * cfg.n_envs
         self.loops += 1
         if finished:
@@ -150,12 +179,20 @@ class DIAYNTrainer(HiPPOTrainer):
         ep = run_episodes([env], policy, n_episodes=n, seeds=range(seed, seed + n),
                           keep_transitions=True)
         assert ep.transitions is not None
-        intrinsic, correct = [], []
-        for k, t in enumerate(ep.transitions):
-            z = np.full(len(t["next_obs"]), k % cfg.n_skills, np.int32)
-            r, c = self.disc.reward(self.features(t["next_obs"]), z)
-            intrinsic.append(float(r.sum()))
-            correct.append(float(c.mean()))
+        z = [np.full(len(t["next_obs"]), k % cfg.n_skills, np.int32)
+             for k, t in enumerate(ep.transitions)]
+        feats = [self.features(t["next_obs"]) for t in ep.transitions]
+        prev = [self.features(t["obs"]) for t in ep.transitions]
+        if cfg.mi_bonus == "grid":  # one estimate over all the evaluation's visits
+            r_all, c_all = self.intrinsic_reward(np.concatenate(feats), np.concatenate(z),
+                                                 np.concatenate(prev))
+            cuts = np.cumsum([len(x) for x in z])[:-1]
+            per_ep = list(zip(np.split(r_all, cuts), np.split(c_all, cuts), strict=True))
+        else:
+            per_ep = [self.intrinsic_reward(f, zz, pf) for f, zz, pf in
+                      zip(feats, z, prev, strict=True)]
+        intrinsic = [float(r.sum()) for r, _ in per_ep]
+        correct = [float(c.mean()) for _, c in per_ep]
         return {"eval_return": float(np.mean(intrinsic)), "eval_returns": intrinsic,
                 "eval_disc_accuracy": float(np.mean(correct)),
                 "eval_env_return": float(np.mean(ep.returns))}
@@ -179,3 +216,20 @@ class DIAYNTrainer(HiPPOTrainer):
         super().load_state(arrays, meta)
         self.disc.load_state_leaves(arrays_to_leaves(arrays, prefix=DISC_PREFIX))
         self._intrinsic_returns = arrays["diayn/intrinsic_returns"].copy()
+
+
+def grid_bonus(feats: np.ndarray, z: np.ndarray, n_skills: int, cell: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """SNN4HRL's bonus log p̂(z | c) − log p(z) for positions ``feats (..., 2)`` (any number of
+    coordinates) in cells of side ``cell``, with p̂(z | c) = n(c, z) / n(c) counted over the
+    given visits themselves; also whether z is the cell's most visited skill."""
+    flat = np.floor(feats.reshape(-1, feats.shape[-1]) / cell).astype(np.int64)
+    zf = np.asarray(z).reshape(-1)
+    _, cell_id = np.unique(flat, axis=0, return_inverse=True)
+    cell_id = cell_id.reshape(-1)
+    counts = np.zeros((cell_id.max() + 1, n_skills))
+    np.add.at(counts, (cell_id, zf), 1.0)
+    p = counts[cell_id, zf] / counts[cell_id].sum(axis=1)
+    correct = counts[cell_id].argmax(axis=1) == zf
+    shape = np.shape(z)
+    return (np.log(p) + np.log(n_skills)).reshape(shape), correct.reshape(shape)

@@ -94,7 +94,12 @@ def test_fig2_6_presets() -> None:
             assert "walls=false" in diayn.env
             fine = get_preset(f"hippo-finetune-{key}{suffix}")
             fixed = get_preset(f"hippo-fixedskills-{key}{suffix}")
-            assert fine.skills_from == fixed.skills_from == f"runs/diayn-{key}{suffix}"
+            source = "snn" if "gather" in key else "diayn"
+            assert fine.skills_from == fixed.skills_from == f"runs/{source}-{key}{suffix}"
+            if source == "snn":
+                snn = get_preset(f"snn-{key}{suffix}")
+                assert (snn.mi_bonus, snn.disc_input) == ("grid", "com")
+                assert "com_obs=true" in snn.env and "walls=false" in snn.env
             assert "com_velocity_penalty=" in fine.env and fine.env == fixed.env
             assert fine.train_skills and not fixed.train_skills
             assert get_preset(f"mlsh-{key}{suffix}").schedule == "mlsh"
@@ -112,3 +117,46 @@ def test_diayn_preset_runs_on_a_mujoco_robot(tmp_path) -> None:
     assert 0.0 <= row["eval/eval_disc_accuracy"] <= 1.0
     with pytest.raises(TaskRLError, match="disc_input"):
         replace(cfg, disc_input="xyz").validate()
+
+
+def test_snn_grid_bonus_counts_skills_per_cell() -> None:
+    from taskrl.trainers.diayn import grid_bonus
+
+    feats = np.array([[0.1, 0.1], [0.2, 0.3], [0.4, 0.1], [1.5, 1.5]])
+    z = np.array([0, 0, 1, 1])
+    bonus, correct = grid_bonus(feats, z, n_skills=2, cell=1.0)
+    # cell (0, 0) holds skills 0, 0, 1: p(0|c) = 2/3, p(1|c) = 1/3; cell (1, 1) only skill 1
+    np.testing.assert_allclose(bonus, np.log([2 / 3, 2 / 3, 1 / 3, 1.0]) + np.log(2))
+    assert correct.tolist() == [True, True, False, True]
+
+
+def _end_positions(trainer: DIAYNTrainer) -> np.ndarray:
+    """Where each skill's mean policy ends a 30-step episode from the start."""
+    ends = []
+    for k in range(trainer.config.n_skills):
+        env = trainer.eval_env
+        obs, _ = env.reset(seed=k)
+        for _ in range(30):
+            step = trainer.commitment.step()
+            _, a, *_ = trainer.agent.act(obs[None].astype(np.float32), step.time_remaining[:1],
+                                         np.zeros(1, bool), np.array([k], np.int32),
+                                         np.random.default_rng(0), deterministic=True)
+            obs, *_ = env.step(a[0])
+        ends.append(obs[:2])
+    ends = np.array(ends)
+    return np.linalg.norm(ends[:, None] - ends[None], axis=-1)[np.triu_indices(len(ends), 1)]
+
+
+def test_snn_skills_spread_over_the_position_grid() -> None:
+    """SNN4HRL on the point mass (grid MI bonus + the proxy speed reward): after training
+    every pair of skills ends far apart, unlike the untrained ones."""
+    cfg = replace(TOY, env="PointMass:horizon=30,com_obs=true", disc_input="com",
+                  mi_bonus="grid", grid_cell=0.25, speed_reward_coef=1.0).validate()
+    trainer = DIAYNTrainer(cfg)
+    untrained = _end_positions(trainer)
+    rows = [trainer.train_loop() for _ in range(30)]
+    trained = _end_positions(trainer)
+    assert "disc_loss" not in rows[-1]  # no discriminator is trained
+    assert rows[-1]["disc_rollout_accuracy"] > 0.8
+    assert trained.min() > 0.5 > untrained.min()
+    assert trained.mean() > 2 * untrained.mean()
