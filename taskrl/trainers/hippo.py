@@ -218,7 +218,8 @@ def resolve_run_dir(path: Path, seed: int | None = None) -> Path:
         path.is_dir()) else []
     if not runs:
         hint = f"; train one first: taskrl train {path.name}" if path.parent.name == "runs" else ""
-        raise TaskRLError(f"skills_from={path} is no run directory and holds none{hint}")
+        raise TaskRLError(f"skills_from={path} is not a run directory (no config.yaml) and "
+                          f"holds none{hint}")
     same_seed = [p for p in runs if p.name.startswith(f"seed{seed}-")]
     return (same_seed or runs)[-1]
 
