@@ -41,7 +41,7 @@ from taskrl.run import read_metrics
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
 from _results import Recorder, md_table
-from _runs import run_queue, train_command
+from _runs import resume_command, run_queue, train_command
 
 STRATEGIES = ("none", "random", "advantage", "air")
 FAMILIES = {"HalfCheetahMultiObjective": "gh-halfcheetahmultiobjective",
@@ -67,16 +67,27 @@ def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float 
     return float(steps[hit[0]]) if hit.size else None
 
 
+def _finished(run_dir: Path) -> bool:
+    """The run's log reached its budget (``total_steps`` in its config)."""
+    import yaml
+
+    total = yaml.safe_load((run_dir / "config.yaml").read_text()).get("total_steps")
+    steps = [row.get("env_steps", 0) for row in read_metrics(run_dir)]
+    return bool(steps) and total is not None and max(steps) >= total
+
+
 def run_all(root: Path, seeds: int, jobs: int, quick: bool) -> None:
     trials = []
     for env, prefix in FAMILIES.items():
         for strategy in STRATEGIES:
             for seed in range(seeds):
                 run_dir = root / env / strategy / f"seed{seed}"
-                if (run_dir / "checkpoints").exists():
-                    continue  # finished or resumable runs are not redone
-                trials.append(train_command(f"{prefix}-{strategy}", seed,
-                                            overrides(env, quick), run_dir))
+                if not (run_dir / "config.yaml").exists():
+                    trials.append(train_command(f"{prefix}-{strategy}", seed,
+                                                overrides(env, quick), run_dir))
+                elif not _finished(run_dir):  # interrupted: `taskrl resume` continues exactly
+                    # from its newest checkpoint (from scratch if it has none); never redone
+                    trials.append(resume_command(run_dir))
     run_queue(trials, jobs)
 
 
