@@ -164,6 +164,37 @@ class SweepBackend(Protocol):
     def __exit__(self, *exc: object) -> None: ...
 
 
+class PollingBackend:
+    """What every backend built on :meth:`SweepBackend.poll` shares: :meth:`wait` (poll every
+    ``poll_interval`` seconds until done) and :meth:`results` (``_results`` by name, in
+    ``_order``). A subclass sets those three attributes and implements ``poll`` and ``cancel``;
+    ``poll`` honours ``_fail_fast``."""
+
+    poll_interval: float
+    _fail_fast: bool
+    _results: dict[str, TrialResult]
+    _order: list[str]
+
+    def poll(self) -> SweepProgress:
+        raise NotImplementedError
+
+    def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
+             fail_fast: bool = False) -> list[TrialResult]:
+        first, self._fail_fast, best = True, fail_fast, None
+        while True:
+            progress = self.poll()
+            if on_progress is not None and (progress.changed or first
+                                            or progress.best_eval_return != best):
+                on_progress(progress)
+            first, best = False, progress.best_eval_return
+            if progress.finished:
+                return self.results()
+            time.sleep(self.poll_interval)
+
+    def results(self) -> list[TrialResult]:
+        return [self._results[n] for n in self._order]
+
+
 def latest_metrics(run_dir: Path) -> tuple[int | None, float | None]:
     """(last env_steps, last eval_return) of a run directory's metrics.jsonl, via
     :func:`taskrl.run.read_metrics`; (None, None) when there is none yet."""

@@ -7,12 +7,13 @@ import subprocess
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import IO, Any, Self
 
 from taskrl.errors import TaskRLError
 from taskrl.sweeps.base import (
+    PollingBackend,
     SweepProgress,
     Trial,
     TrialResult,
@@ -31,7 +32,7 @@ class _Running:
     log: IO[Any] | None
 
 
-class LocalBackend:
+class LocalBackend(PollingBackend):
     """A pool of local processes, each an ordinary ``taskrl train`` / ``resume`` run.
 
     ``jobs``: trials at once (default: half the CPU cores); ``poll_interval``: seconds between
@@ -75,22 +76,6 @@ class LocalBackend:
         for run in self._running.values():
             self._refresh(run.result)
         return self._progress()
-
-    def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
-             fail_fast: bool = False) -> list[TrialResult]:
-        first, self._fail_fast, best = True, fail_fast, None
-        while True:
-            progress = self.poll()
-            if on_progress is not None and (progress.changed or first
-                                            or progress.best_eval_return != best):
-                on_progress(progress)
-            first, best = False, progress.best_eval_return
-            if progress.finished:
-                return self.results()
-            time.sleep(self.poll_interval)
-
-    def results(self) -> list[TrialResult]:
-        return [self._results[n] for n in self._order]
 
     def cancel(self) -> None:
         while self._pending:

@@ -40,13 +40,14 @@ import sys
 import tempfile
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Self
 
 from taskrl.errors import TaskRLError
 from taskrl.sweeps.base import (
+    PollingBackend,
     SweepProgress,
     Trial,
     TrialResult,
@@ -217,7 +218,7 @@ def _last_line(text: str) -> str:
     return lines[-1][:300] if lines else ""
 
 
-class RayBackend:
+class RayBackend(PollingBackend):
     """Trials as Ray actors on a Ray cluster (module docstring).
 
     ``address``: an existing cluster (``host:port`` of its head, or ``auto``); its token goes
@@ -325,22 +326,6 @@ class RayBackend:
         else:
             self._start_queued()
         return self._progress()
-
-    def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
-             fail_fast: bool = False) -> list[TrialResult]:
-        first, self._fail_fast, best = True, fail_fast, None
-        while True:
-            progress = self.poll()
-            if on_progress is not None and (progress.changed or first
-                                            or progress.best_eval_return != best):
-                on_progress(progress)
-            first, best = False, progress.best_eval_return
-            if progress.finished:
-                return self.results()
-            time.sleep(self.poll_interval)
-
-    def results(self) -> list[TrialResult]:
-        return [self._results[n] for n in self._order]
 
     def cancel(self) -> None:
         while self._pending:

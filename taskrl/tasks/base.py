@@ -175,7 +175,11 @@ class TaskFamily(gym.Env):
         next_obs = self._step_state(action)
         r = float(self.reward(obs, action, next_obs, self._task))
         self._obs = next_obs
-        # Time t/H is part of the observation, so the horizon is a true terminal state of the
-        # finite-horizon MDP (no bootstrapping past it).
-        terminated = self._t >= self.horizon
-        return next_obs.copy(), r, terminated, False, {"task": self.task}
+        terminated, truncated = self._episode_end(next_obs)
+        return next_obs.copy(), r, terminated, truncated, {"task": self.task}
+
+    def _episode_end(self, next_obs: np.ndarray) -> tuple[bool, bool]:
+        """``(terminated, truncated)`` after a step. Default: time t/H is part of the
+        observation, so the horizon is a true terminal state of the finite-horizon MDP (no
+        bootstrapping past it)."""
+        return self._t >= self.horizon, False

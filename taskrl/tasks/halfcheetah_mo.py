@@ -96,18 +96,11 @@ class MujocoTaskFamily(TaskFamily):
         self._inner.do_simulation(action.astype(np.float64), self._inner.frame_skip)
         return np.asarray(self._inner._get_obs(), np.float32)
 
-    def step(self, action: Array) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._obs is None:
-            raise TaskRLError("call reset() before step()")
-        action = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
-        obs = self._obs
-        self._t += 1
-        next_obs = self._step_state(action)
-        r = float(self.reward(obs, action, next_obs, self._task))
-        self._obs = next_obs
+    def _episode_end(self, next_obs: np.ndarray) -> tuple[bool, bool]:
+        """The robot's own termination (:meth:`terminal`); the horizon is a time limit
+        (``truncated``: the time is not in the observation)."""
         terminated = bool(self.terminal(next_obs))
-        truncated = (not terminated) and self._t >= self.horizon
-        return next_obs.copy(), r, terminated, truncated, {"task": self.task}
+        return terminated, (not terminated) and self._t >= self.horizon
 
     def close(self) -> None:
         self._inner.close()

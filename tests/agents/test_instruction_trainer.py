@@ -56,7 +56,7 @@ def _shared(tmp_path_factory):
 
 
 def test_presets_are_complete() -> None:
-    names = {n.removesuffix("-quick") for n in PRESETS if n.startswith("ml")}
+    names = {n.removesuffix("-quick") for n in PRESETS if n.startswith(("ml10-", "ml45-"))}
     assert names == {"ml10-demo", "ml10-language", "ml10-rewards", "ml10-demo-no-popart",
                      "ml10-demo-episode-time", "ml10-demo-prev-action", "ml45-demo",
                      "ml45-language"}
