@@ -167,13 +167,15 @@ class SweepBackend(Protocol):
 class PollingBackend:
     """What every backend built on :meth:`SweepBackend.poll` shares: :meth:`wait` (poll every
     ``poll_interval`` seconds until done) and :meth:`results` (``_results`` by name, in
-    ``_order``). A subclass sets those three attributes and implements ``poll`` and ``cancel``;
+    ``_order``). ``_progress`` (the counts ``poll`` returns) reads ``_results`` and
+    ``_changed``. A subclass sets those attributes and implements ``poll`` and ``cancel``;
     ``poll`` honours ``_fail_fast``."""
 
     poll_interval: float
     _fail_fast: bool
     _results: dict[str, TrialResult]
     _order: list[str]
+    _changed: list[TrialResult]
 
     def poll(self) -> SweepProgress:
         raise NotImplementedError
@@ -193,6 +195,23 @@ class PollingBackend:
 
     def results(self) -> list[TrialResult]:
         return [self._results[n] for n in self._order]
+
+    def _progress(self) -> SweepProgress:
+        """Counts per state, the best current eval return, and the trials changed since the
+        last call (``_changed``, emptied here)."""
+        counts = {s: 0 for s in TrialState}
+        best: TrialResult | None = None
+        for r in self._results.values():
+            counts[r.state] += 1
+            if r.eval_return is not None and (best is None or r.eval_return > best.eval_return):
+                best = r
+        changed, self._changed = self._changed, []
+        return SweepProgress(
+            pending=counts[TrialState.PENDING], running=counts[TrialState.RUNNING],
+            done=counts[TrialState.DONE], failed=counts[TrialState.FAILED],
+            best_eval_return=None if best is None else best.eval_return,
+            best_trial=None if best is None else best.trial.name, changed=changed,
+        )
 
 
 def latest_metrics(run_dir: Path) -> tuple[int | None, float | None]:

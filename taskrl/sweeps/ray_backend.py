@@ -473,17 +473,3 @@ class RayBackend(PollingBackend):
         with contextlib.suppress(Exception):
             ray.kill(att.actor)
 
-    def _progress(self) -> SweepProgress:
-        counts = {s: 0 for s in TrialState}
-        best: TrialResult | None = None
-        for r in self._results.values():
-            counts[r.state] += 1
-            if r.eval_return is not None and (best is None or r.eval_return > best.eval_return):
-                best = r
-        changed, self._changed = self._changed, []
-        return SweepProgress(
-            pending=counts[TrialState.PENDING], running=counts[TrialState.RUNNING],
-            done=counts[TrialState.DONE], failed=counts[TrialState.FAILED],
-            best_eval_return=None if best is None else best.eval_return,
-            best_trial=None if best is None else best.trial.name, changed=changed,
-        )
