@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 
@@ -27,3 +27,33 @@ class Trainer(Protocol):
 
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         """Restore from :meth:`state_arrays` / :meth:`state_meta`."""
+
+
+class SamplerTrainer:
+    """What trainers that step their envs through a ``SharedMemorySampler`` (``self.sampler``)
+    and evaluate on ``self.eval_env`` share: ``evaluate`` (mean return of ``evaluate_on``
+    from ``EVAL_SEED``), ``close`` (stop the sampler's workers, idempotent) and the context
+    manager. A subclass implements ``evaluate_on(env, episodes, seed) -> list[float]``."""
+
+    sampler: Any
+    eval_env: Any
+    config: Any
+
+    def evaluate_on(self, env: Any, episodes: int, seed: int) -> list[float]:
+        raise NotImplementedError
+
+    def evaluate(self) -> dict[str, Any]:
+        from taskrl.rollout.episodes import EVAL_SEED
+
+        returns = self.evaluate_on(self.eval_env, self.config.eval_episodes, seed=EVAL_SEED)
+        return {"eval_return": float(np.mean(returns)), "eval_returns": returns}
+
+    def close(self) -> None:
+        """Stop the sampler's worker processes (idempotent)."""
+        self.sampler.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -26,7 +26,7 @@ mid-episode and the segments in progress, so a resumed run continues exactly.
 
 from __future__ import annotations
 
-from typing import Any, Self
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -41,15 +41,16 @@ from taskrl.agents.offpolicy import make_offpolicy_agent
 from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays
 from taskrl.config import HIROConfig
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import EVAL_SEED, run_episodes
+from taskrl.rollout.episodes import run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.tasks.registry import make_env
+from taskrl.trainers.base import SamplerTrainer
 from taskrl.trainers.hippo import robot_obs_dim_of
 
 _SEG_KEYS = ("seg_t", "goal", "seg_action", "seg_obs0", "seg_reward", "seg_obs", "seg_actions")
 
 
-class HIROTrainer:
+class HIROTrainer(SamplerTrainer):
     """HIRO behind the :class:`Trainer` protocol (module docstring)."""
 
     def __init__(self, config: HIROConfig) -> None:
@@ -226,19 +227,6 @@ class HIROTrainer:
 
         ep = run_episodes([env], tracked, n_episodes=episodes, seeds=range(seed, seed + episodes))
         return ep.returns.tolist()
-
-    def evaluate(self) -> dict[str, Any]:
-        returns = self.evaluate_on(self.eval_env, self.config.eval_episodes, seed=EVAL_SEED)
-        return {"eval_return": float(np.mean(returns)), "eval_returns": returns}
-
-    def close(self) -> None:
-        self.sampler.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # ---- checkpoints ------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:

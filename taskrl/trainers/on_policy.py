@@ -3,7 +3,7 @@ evaluation entry point and the checkpoint layout of agent + sampler + counters."
 
 from __future__ import annotations
 
-from typing import Any, Self
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -12,6 +12,7 @@ from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays
 from taskrl.rollout.episodes import EVAL_SEED
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.rollout.vector import StepResult
+from taskrl.trainers.base import SamplerTrainer
 
 __all__ = ["EVAL_SEED", "OnPolicyTrainer", "time_limit_fields"]
 
@@ -26,7 +27,7 @@ def time_limit_fields(results: list[StepResult]) -> dict[str, np.ndarray]:
     return {"truncated": truncated, "final_obs": final_obs}
 
 
-class OnPolicyTrainer:
+class OnPolicyTrainer(SamplerTrainer):
     """Base of :class:`~taskrl.trainers.ppo.PPOTrainer` and
     :class:`~taskrl.trainers.hippo.HiPPOTrainer`. Subclasses set ``config``, ``agent`` (with
     ``state_leaves`` / ``load_state_leaves``), ``sampler``, ``eval_env``, ``obs``, ``rng``,
@@ -42,23 +43,6 @@ class OnPolicyTrainer:
     rng: np.random.Generator
     env_steps: int
     loops: int
-
-    def evaluate_on(self, env: gym.Env, episodes: int, seed: int) -> list[float]:
-        raise NotImplementedError
-
-    def evaluate(self) -> dict[str, Any]:
-        returns = self.evaluate_on(self.eval_env, self.config.eval_episodes, seed=EVAL_SEED)
-        return {"eval_return": float(np.mean(returns)), "eval_returns": returns}
-
-    def close(self) -> None:
-        """Stop the sampler's worker processes (idempotent)."""
-        self.sampler.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # ---- checkpoints ------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:
