@@ -109,7 +109,12 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
     relabeler: str = "air"
     """none | random | her | max_reward | advantage | air (``taskrl list``)."""
     n_candidates: int = 100
-    """K: candidate tasks per trajectory (including its own z) for air/advantage/max_reward."""
+    """K: candidate tasks per trajectory for air/advantage/max_reward."""
+    own_candidate: bool = False
+    """Whether the trajectory's own z is one of the K candidates. Off by default: thesis 001
+    Algorithm 4 line 2 (and Algorithm 5 line 1) draws all K candidates v_j ~ T. The original
+    code puts the own z first (ORIGINALS.md); ``own_candidate=true`` reproduces it, and every
+    Generalized Hindsight result recorded before this field existed used it."""
     cache_size: int = 500
     """N: number of most recent trajectories AIR compares against."""
     n_relabels: int = 1

@@ -50,9 +50,11 @@ ValueFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 class RelabelContext:
     """What a relabeler may look at: the family, past trajectories, the agent's value, an RNG.
 
-    ``own_candidate``: whether the trajectory's own z is one of the K candidates (training:
-    yes, as the original code does, ORIGINALS.md; the fidelity analysis of thesis 001 Fig 3.7
-    draws all K candidates at random).
+    ``own_candidate``: whether the trajectory's own z is one of the K candidates (first), as
+    the original code has it (ORIGINALS.md); off, all K are drawn from T as in thesis 001
+    Algorithm 4 line 2. The field's default keeps the original's layout (the hand-computed
+    relabeler tests use it); the hindsight trainer passes ``GHConfig.own_candidate``, whose
+    default (off) follows the thesis, and the fidelity analysis (Fig 3.7) always draws all K.
     """
 
     family: TaskFamily

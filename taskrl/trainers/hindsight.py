@@ -72,6 +72,7 @@ class HindsightTrainer:
         return RelabelContext(
             family=self.family, gamma=self.config.gamma, rng=self.rng, cache=self.cache,
             value_fn=self.agent.value if self._needs_value else None,
+            own_candidate=self.config.own_candidate,
         )
 
     def train_loop(self) -> dict[str, float]:

@@ -12,6 +12,7 @@ import pytest
 from taskrl.config import GHConfig
 from taskrl.errors import TaskRLError
 from taskrl.registry import AGENTS, RELABELERS
+from taskrl.rollout import collect_episode
 from taskrl.trainers.hindsight import HindsightTrainer
 
 TINY = GHConfig(env="PointReacher", hidden=(16, 16), n_candidates=8, cache_size=4,
@@ -134,3 +135,27 @@ def test_relabeler_diagnostics_are_logged_as_relabel_metrics() -> None:
     assert metrics["relabel/own_task_share"] == 0.25
     assert "relabel/broken" not in metrics  # a non-finite diagnostic never stops a run
     assert trainer.train_loop()["relabel/own_task_share"] == 0.5
+
+
+@pytest.mark.parametrize("own", [False, True])
+def test_own_candidate_decides_whether_the_own_z_is_among_the_candidates(own: bool) -> None:
+    """GHConfig.own_candidate reaches the relabeler: off (the default, thesis 001 Algorithm 4
+    line 2) every candidate is drawn from T; on (the original code) the own z comes first."""
+    assert GHConfig().own_candidate is False
+    cfg = replace(TINY, relabeler="max_reward", own_candidate=own).validate()
+    trainer = HindsightTrainer(cfg)
+    seen = []
+    select = trainer.relabeler.select
+
+    def spy(trajectories, ctx):
+        seen.append(ctx.own_candidate)
+        return select(trajectories, ctx)
+
+    trainer.relabeler.select = spy
+    trainer.train_loop()
+    assert seen == [own]
+    trainer.relabeler.m = cfg.n_candidates  # return every candidate: is the own z among them?
+    traj, _ = collect_episode(trainer.family, trainer.agent, trainer.next_task(), trainer.rng)
+    chosen = select([traj], trainer._context())[0]
+    has_own = any(np.array_equal(z, traj.z.astype(np.float32)) for z in chosen)
+    assert has_own == own
