@@ -1,8 +1,10 @@
-"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check."""
+"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check, and one JAX
+compilation cache for the whole session."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -10,6 +12,50 @@ from typing import Any
 import pytest
 
 from taskrl.run import Run, read_metrics
+
+CACHE_MIN_COMPILE_S = 0.0
+"""Every compile is cached (JAX's default threshold is 1 s): a tiny trial's ~50 compiles of
+0.05-0.3 s each are most of its start-up, and a cached one loads in a few milliseconds (a
+tiny quickstart trial run twice as a subprocess here: 8.5 s, then 5.6 s)."""
+CACHE_MAX_BYTES = 4 * 2**30
+"""The cache's size bound (a whole session writes a few hundred MB)."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """A persistent JAX compilation cache in a session temporary directory, for this process
+    and every ``taskrl`` subprocess the tests start (sweep trials, CLI runs, killed-and-resumed
+    runs): the same learner step is compiled once per session instead of once per process.
+    A cached executable is the one XLA would compile, so results are unchanged."""
+    import jax
+    from jax._src import compilation_cache
+
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # one cache for all pytest-xdist workers
+        cache = tmp_path_factory.getbasetemp().parent / "jax_cache"
+        cache.mkdir(exist_ok=True)
+    else:
+        cache = tmp_path_factory.mktemp("jax_cache")
+    # A size bound turns on JAX's file lock around every cache read and write, so a process
+    # never reads an entry another one is still writing.
+    settings = {"jax_compilation_cache_dir": str(cache),
+                "jax_persistent_cache_min_compile_time_secs": CACHE_MIN_COMPILE_S,
+                "jax_compilation_cache_max_size": CACHE_MAX_BYTES}
+    env = {k.upper(): str(v) for k, v in settings.items()}
+    old_env = {k: os.environ.get(k) for k in env}
+    old = {k: getattr(jax.config, k) for k in settings}
+    os.environ.update(env)
+    for k, v in settings.items():
+        jax.config.update(k, v)
+    compilation_cache.reset_cache()
+    yield
+    for k, v in old.items():
+        jax.config.update(k, v)
+    for k, v in old_env.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    compilation_cache.reset_cache()
 
 
 def metrics_without_time(run_dir: Path) -> list[dict[str, Any]]:

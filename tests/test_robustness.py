@@ -37,7 +37,7 @@ from taskrl.run import read_metrics
 
 TINY = [
     "total_steps=300", "warmup_steps=100", "hidden=16,16", "batch_size=32", "updates_per_loop=5",
-    "n_candidates=10", "cache_size=20", "eval_every=100", "checkpoint_every=100",
+    "n_candidates=10", "cache_size=20", "eval_every=100", "checkpoint_every=100", "eval_tasks=25",
 ]
 PRESET_OF = {"hindsight": "quickstart", "ppo": "ppo-snakegather-quick",
              "hippo": "hippo-snakegather-quick", "vmpo": "vmpo-cue-gtrxl",

@@ -21,7 +21,7 @@ from taskrl.run import NonFiniteLossError, Run, read_metrics
 
 TINY = [
     "total_steps=600", "warmup_steps=100", "hidden=16,16", "batch_size=32", "updates_per_loop=5",
-    "n_candidates=10", "cache_size=20", "eval_every=100", "checkpoint_every=100",
+    "n_candidates=10", "cache_size=20", "eval_every=100", "checkpoint_every=100", "eval_tasks=25",
 ]
 
 
@@ -58,9 +58,11 @@ def test_quickstart_end_to_end(tmp_path: Path) -> None:
     assert all(np.isfinite(r["eval_return"]) for r in evals)
     trained = [r for r in rows if "q_loss" in r]
     assert trained and trained[0]["env_steps"] >= 100  # no updates before warmup
-    # Evaluations on the fixed eval tasks: the preset's 500 per-task returns each (issue 15).
+    # Evaluations on the fixed eval tasks: one return per task, 25 as TINY asks (the preset
+    # evaluates on 500, issue 15).
+    assert get_preset("quickstart").eval_tasks == 500
     ev = [json.loads(x) for x in (run_dir / "eval" / "evals.jsonl").read_text().splitlines()]
-    assert len(ev) == 7 and all(len(e["eval_returns"]) == 500 for e in ev)
+    assert len(ev) == 7 and all(len(e["eval_returns"]) == 25 for e in ev)
     # Checkpoints: only the last `keep_checkpoints` remain, the final one at 600 steps.
     ckpts = list_checkpoints(run_dir / "checkpoints")
     assert [p.name for p in ckpts] == ["ckpt_0000000500.npz", "ckpt_0000000600.npz"]

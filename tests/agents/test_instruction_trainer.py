@@ -34,25 +34,13 @@ def tiny(cfg: VMPOConfig, **changes) -> VMPOConfig:
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _shared(tmp_path_factory):
-    """Warm ML10's per-process cache, and let the trainers of this file (each jits its own
-    learner step: ≈ 10 s per GTrXL compile here) share compiled executables through a JAX
-    compilation cache in a temporary directory, restored afterwards."""
-    import jax
-    from jax._src import compilation_cache
-
+def _shared():
+    """Warm ML10's per-process cache. (The trainers of this file each jit their own learner
+    step, ≈ 10 s per GTrXL compile here; they share executables through the session's JAX
+    compilation cache, tests/conftest.py.)"""
     from taskrl.tasks.metaworld.benchmark import load_benchmark
 
     load_benchmark("ML10")
-    keys = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
-    old = {k: getattr(jax.config, k) for k in keys}
-    jax.config.update(keys[0], str(tmp_path_factory.mktemp("jax_cache")))
-    jax.config.update(keys[1], 0.5)
-    compilation_cache.reset_cache()
-    yield
-    for k, v in old.items():
-        jax.config.update(k, v)
-    compilation_cache.reset_cache()
 
 
 def test_presets_are_complete() -> None:

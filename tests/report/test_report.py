@@ -52,7 +52,8 @@ def test_aggregate_stops_at_the_shortest_run(tmp_path: Path) -> None:
 def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     out = tmp_path / "sweep"
     tiny = ["total_steps=200", "warmup_steps=100", "hidden=16,16", "batch_size=32",
-            "updates_per_loop=2", "n_candidates=5", "cache_size=10", "eval_every=100"]
+            "updates_per_loop=2", "n_candidates=5", "cache_size=10", "eval_every=100",
+            "eval_tasks=25"]
     proc = subprocess.run(
         [sys.executable, "-m", "taskrl.cli", "sweep", "gh-pointreacher-air", *tiny,
          "--seeds", str(n_seeds), "--jobs", "2", "--out", str(out)],

@@ -12,10 +12,10 @@ from taskrl.sweeps import LocalBackend, TrialState, run_trials, seed_trials
 
 @pytest.fixture(scope="session")
 def references(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Uninterrupted runs of seeds 0-3 of :data:`TRIAL` (``<dir>/seed<N>``), local processes."""
+    """Uninterrupted runs of seeds 0-1 of :data:`TRIAL` (``<dir>/seed<N>``), local processes."""
     out = tmp_path_factory.mktemp("references")
     results = run_trials(LocalBackend(jobs=2, poll_interval=0.2),
-                         seed_trials("quickstart", TRIAL, range(4), out), echo=None)
+                         seed_trials("quickstart", TRIAL, range(2), out), echo=None)
     bad = [(r.trial.name, r.error) for r in results if r.state is not TrialState.DONE]
     assert not bad, bad
     return out

@@ -1,4 +1,4 @@
-"""A two-node Ray cluster on 127.0.0.1, a 4-trial sweep, the worker node killed mid-sweep.
+"""A two-node Ray cluster on 127.0.0.1, a 2-trial sweep, the worker node killed mid-sweep.
 
 Run by tests/sweeps/test_ray_backend.py *inside a loopback-only network namespace*
 (``unshare -n`` + ``ip link set lo up``: Ray then has no other interface to advertise), as
@@ -9,9 +9,10 @@ Steps (each recorded in WORK_DIR/scenario.json for the test to check):
 
 1. head node + worker node (``ray.cluster_utils.Cluster``), one CPU each, no dashboard;
 2. ``taskrl sweep --backend ray --address`` with a wrong token, and with none: must fail;
-3. ``taskrl sweep quickstart TRIAL_ARGS --seeds 4 --backend ray --address ADDR`` (the CLI is
-   the driver); once the trial running on the worker node has a checkpoint at home, the worker
-   node is killed (``remove_node``, not graceful) and a fresh node added;
+3. ``taskrl sweep quickstart TRIAL_ARGS --seeds 2 --backend ray --address ADDR`` (the CLI is
+   the driver; one trial per node); once the trial running on the worker node has a
+   checkpoint at home, the worker node is killed (``remove_node``, not graceful) and a fresh
+   node added;
 4. wait for the sweep, list processes still running from the scratch dirs, stop the cluster.
 """
 
@@ -90,7 +91,7 @@ def main() -> None:
         # 3. the sweep, and the worker node killed under it
         sweep = work / "sweep"
         log = open(work / "sweep.out", "w")  # noqa: SIM115 - closed below
-        proc = subprocess.Popen([*cli, "--seeds", "4", "--cpus-per-trial", "1", "--out",
+        proc = subprocess.Popen([*cli, "--seeds", "2", "--cpus-per-trial", "1", "--out",
                                  str(sweep)], stdout=log, stderr=subprocess.STDOUT)
         worker_id = worker.node_id[:8]
         deadline = time.time() + 300

@@ -16,8 +16,10 @@ from taskrl.run import read_metrics
 TRIAL = ("total_steps=400", "warmup_steps=100", "hidden=16,16", "batch_size=32",
          "updates_per_loop=2", "n_candidates=5", "cache_size=10", "eval_every=100",
          "checkpoint_every=100")
-"""A quickstart trial of ~15 s with checkpoints at 100, 200, 300, 400 env steps (the latest two
-kept), so a trial killed mid-run has a checkpoint to resume from."""
+"""A quickstart trial of ~8 s with checkpoints at 100, 200, 300, 400 env steps (the latest two
+kept), so a trial killed mid-run has a checkpoint to resume from. It keeps the preset's 500
+evaluation tasks (≈ 0.9 s per evaluation): with 25 the run ends ≈ 1 s after its first
+checkpoint, before the driver's once-a-second mirror brings one home for the kill tests."""
 
 
 def comparable(run_dir: Path) -> dict[str, Any]:

@@ -110,7 +110,7 @@ def test_killed_trial_process_resumes_to_the_uninterrupted_metrics(
 @pytest.mark.slow
 def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path) -> None:
     """ray_cluster_scenario.py in a loopback-only network namespace: a head and a worker node
-    with token authentication; wrong / missing token are one-line errors; a 4-trial `taskrl
+    with token authentication; wrong / missing token are one-line errors; a 2-trial `taskrl
     sweep --backend ray --address` survives the worker node being killed mid-trial, and every
     trial ends with the metrics of an uninterrupted run of its seed."""
     why = unshare_problem()
@@ -144,7 +144,7 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
     sweep = work / "sweep"
     manifest = json.loads((sweep / "sweep.json").read_text())
     by = {t["name"]: t for t in manifest["trials"]}
-    assert sorted(by) == [f"seed{s}" for s in range(4)]
+    assert sorted(by) == [f"seed{s}" for s in range(2)]
     assert all(t["state"] == "done" for t in by.values()), by
     victim = out["killed"]["trial"]
     assert by[victim]["attempts"] == 2
@@ -152,7 +152,7 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
     assert "lost its Ray worker" in log
     step = int(re.search(r"resuming \S+ at env step (\d+)", log).group(1))
     assert step >= 100  # resumed from the checkpoint that had come home
-    for s in range(4):
+    for s in range(2):
         run = sweep / f"seed{s}"
         for name in ("config.yaml", "metrics.jsonl", "eval/evals.jsonl", "curve.png"):
             assert (run / name).is_file(), (run, name)
