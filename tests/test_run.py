@@ -80,6 +80,7 @@ def test_quickstart_end_to_end(tmp_path: Path) -> None:
     assert final["eval_return"] == pytest.approx(evals[-1]["eval_return"], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path: Path) -> None:
     full, killed = tmp_path / "full", tmp_path / "killed"
     _cli("train", "quickstart", *TINY, "--run-dir", str(full), "--no-progress")

@@ -76,6 +76,7 @@ def _check_evals(evals: list[dict], splits: tuple[str, ...]) -> None:
         assert e["eval_returns"] == e["train/returns"] and len(e["eval_returns"]) == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", QUICK_ML10)
 def test_ml10_quick_presets_run_end_to_end(tmp_path, preset: str) -> None:
     # One loop (32 env steps, one learner step), evaluated before and after it; the test
@@ -104,6 +105,7 @@ def test_ml10_quick_presets_run_end_to_end(tmp_path, preset: str) -> None:
         assert seen.max() > 0
 
 
+@pytest.mark.slow
 def test_ml45_quick_preset_runs_end_to_end(tmp_path) -> None:
     # ML45 takes ≈ 30 s to build, so one ML45 preset runs end to end; ml45-language-quick
     # differs from it only in the env mode, whose code path ml10-language-quick runs.
@@ -152,6 +154,7 @@ def test_bind_tasks_gives_each_env_one_class() -> None:
         VMPOTrainer(replace(cfg, n_envs=3))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["ml10-demo-quick", "ml10-rewards-quick"])
 def test_ml10_resume_mid_episode_matches_uninterrupted_run(tmp_path, full_and_resumed,
                                                            resumed_metrics, preset: str) -> None:

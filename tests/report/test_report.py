@@ -48,6 +48,7 @@ def test_aggregate_stops_at_the_shortest_run(tmp_path: Path) -> None:
     np.testing.assert_allclose(mean, [0.0, 1.0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_seeds", [2])
 def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     out = tmp_path / "sweep"
