@@ -278,7 +278,9 @@ class RayBackend(PollingBackend):
             where = self.address or "a new local Ray"
             with _quiet_stderr() as err:
                 try:
-                    ray.init(address=self.address, **kwargs)
+                    # "local": always a new Ray, never one that RAY_ADDRESS or
+                    # /tmp/ray/ray_current_cluster names (another sweep's, a user's)
+                    ray.init(address=self.address or "local", **kwargs)
                 except Exception as exc:  # noqa: BLE001 - Ray raises many kinds; all one line
                     detail = (_last_line(str(exc)) or _last_line(err.read_text()))
                     detail = detail.split(". ")[0].removeprefix("RPC error: ")

@@ -32,8 +32,9 @@ def local_ray(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     scratch = tmp_path_factory.mktemp("ray-scratch")
     old = os.environ.get("TASKRL_RAY_SCRATCH")
     os.environ["TASKRL_RAY_SCRATCH"] = str(scratch)  # inherited by the workers
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20,
-             log_to_driver=False, logging_level="ERROR")
+    # address="local": a new Ray even while another process's cluster runs (CI, xdist)
+    ray.init(address="local", num_cpus=2, include_dashboard=False,
+             object_store_memory=100 * 2**20, log_to_driver=False, logging_level="ERROR")
     try:
         yield scratch
     finally:
@@ -72,6 +73,19 @@ def test_results_come_home_and_failures_are_not_retried(tmp_path: Path, local_ra
     assert "boom" in (tmp_path / "bad.log").read_text()
     assert any(line.startswith("started ok on ") for line in lines)
     assert not list(local_ray.glob("taskrl-trial-*")), "scratch dirs are removed"
+
+
+def test_without_address_a_new_local_ray_starts_whatever_ray_address_names(
+        tmp_path: Path) -> None:
+    """No --address means a new local Ray: RAY_ADDRESS (or another process's cluster, as in a
+    CI run next to another) is not joined, and num_cpus is not refused as for a join."""
+    code = ("from taskrl.sweeps import RayBackend; import ray; b = RayBackend(jobs=1); "
+            "b.connect(); print('cpus', ray.cluster_resources()['CPU'])")
+    env = {**os.environ, "RAY_ADDRESS": "127.0.0.1:9", "RAY_USAGE_STATS_ENABLED": "0"}
+    p = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True,
+                       text=True, timeout=120, check=False)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "cpus 1.0" in p.stdout
 
 
 @pytest.mark.slow
