@@ -12,7 +12,9 @@ Writes ``benchmarks/results/gh_point.json`` (per env and strategy ``final_return
 ``steps_fraction_to_none_final``: the eval step at which the strategy's mean curve first reaches
 None's final mean, over None's final step), ``gh_point.md`` and one learning-curve PNG per env
 under ``benchmarks/results/gh_point/``. Groups already trained are resumed or skipped, so a
-killed invocation continues where it stopped.
+killed invocation continues where it stopped. ``--envs PointTrajectory`` runs one env: its entry
+in the JSON is replaced and the other env's entry is kept, each entry with its own settings,
+seeds, date and wall-clock.
 
 Cost on 2 CPU cores: about 1000 CPU-seconds per PointReacher seed per 10k env steps (the
 vectorised group does not make the updates cheaper on CPU: benchmarks/gh_vectorized.py), so
@@ -22,12 +24,14 @@ device (``jax.vmap``).
 
     python benchmarks/gh_point.py                 # full (hours; see above)
     python benchmarks/gh_point.py --seeds 10
+    python benchmarks/gh_point.py --envs PointTrajectory   # about 2 hours
     python benchmarks/gh_point.py --quick         # 2 seeds, tiny budget: checks the script runs
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -73,58 +77,89 @@ def overrides_for(env: str, quick: bool, steps: int | None) -> list[str]:
     return [*base, f"total_steps={steps}"] if steps and not quick else list(base)
 
 
-def run_all(root: Path, seeds: int, quick: bool, steps: int | None) -> None:
-    for env, (prefix, _) in SETTINGS.items():
-        for strategy in STRATEGIES[env]:
-            print(f"{env} {strategy}: {seeds} seeds vectorised", flush=True)
-            run_vectorized(f"{prefix}-{strategy}", list(range(seeds)), root / env / strategy,
-                           overrides_for(env, quick, steps))
+def run_env(root: Path, env: str, seeds: int, quick: bool, steps: int | None) -> None:
+    prefix = SETTINGS[env][0]
+    for strategy in STRATEGIES[env]:
+        print(f"{env} {strategy}: {seeds} seeds vectorised", flush=True)
+        run_vectorized(f"{prefix}-{strategy}", list(range(seeds)), root / env / strategy,
+                       overrides_for(env, quick, steps))
 
 
-def summarise(root: Path, seeds: int, wall_s: float, quick: bool, steps: int | None) -> dict:
-    out: dict = {"seeds": seeds, "strategies": STRATEGIES, "wall_clock_s": round(wall_s, 1),
-                 "quick": quick,
-                 "settings": {env: [SETTINGS[env][0], *overrides_for(env, quick, steps)]
-                              for env in SETTINGS},
-                 "date": time.strftime("%Y-%m-%d"), "command": "python benchmarks/gh_point.py"
-                 + (" --quick" if quick else ""), "envs": {}}
-    for env in SETTINGS:
-        curves = load_curves(find_run_dirs([root / env]))
-        by = {s: [c for c in curves if c.label == s] for s in STRATEGIES[env]}
-        none_steps, none_mean, _ = aggregate(by["none"])
-        none_final = float(none_mean[-1])
-        env_out = {}
-        for s, group in by.items():
-            steps_s, mean, std = aggregate(group)
-            finals = np.array([c.returns[-1] for c in group])
-            reach = steps_to_reach(steps_s, mean, none_final)
-            frac = None if reach is None else reach / float(none_steps[-1])
-            env_out[s] = {
-                "final_return_mean": float(finals.mean()), "final_return_ci95": ci95(finals),
-                "final_return_std": float(finals.std(ddof=1)) if len(finals) > 1 else None,
-                "final_returns": finals.tolist(), "final_env_steps": int(steps_s[-1]),
-                "steps_to_reach_none_final": reach, "steps_fraction_to_none_final": frac,
-                "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
-                "curve_std": std.tolist(),
-            }
-        out["envs"][env] = env_out
-    return out
+def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
+                  steps: int | None, command: str) -> dict:
+    """One env's entry: its settings, seeds, date and wall-clock, and per strategy the final
+    return (mean, 95 % CI, std, per seed), the mean curve and the steps to None's final."""
+    curves = load_curves(find_run_dirs([root / env]))
+    by = {s: [c for c in curves if c.label == s] for s in STRATEGIES[env]}
+    none_steps, none_mean, _ = aggregate(by["none"])
+    none_final = float(none_mean[-1])
+    strategies = {}
+    for s, group in by.items():
+        steps_s, mean, std = aggregate(group)
+        finals = np.array([c.returns[-1] for c in group])
+        reach = steps_to_reach(steps_s, mean, none_final)
+        frac = None if reach is None else reach / float(none_steps[-1])
+        strategies[s] = {
+            "final_return_mean": float(finals.mean()), "final_return_ci95": ci95(finals),
+            "final_return_std": float(finals.std(ddof=1)) if len(finals) > 1 else None,
+            "final_returns": finals.tolist(), "final_env_steps": int(steps_s[-1]),
+            "steps_to_reach_none_final": reach, "steps_fraction_to_none_final": frac,
+            "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
+            "curve_std": std.tolist(),
+        }
+    return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
+            "wall_clock_s": round(wall_s, 1), "date": time.strftime("%Y-%m-%d"),
+            "command": command, "strategies": strategies}
+
+
+OLD_KEYS = {"final_eval_return_mean": "final_return_mean",
+            "final_eval_return_std": "final_return_std",
+            "fraction_of_none_steps": "steps_fraction_to_none_final"}
+"""Key names of the results file before per-env entries (2026-12-13), and what they are now."""
+
+
+def merged(previous: dict | None, new_envs: dict, quick: bool) -> dict:
+    """The results file: the envs just run, and the previous file's other envs as they were
+    (an entry in the old one-settings-for-all layout gets that layout's settings attached)."""
+    envs: dict = {}
+    for env, entry in ((previous or {}).get("envs") or {}).items():
+        if env in new_envs:
+            continue
+        if "strategies" not in entry:  # old layout: strategies at the entry's top level
+            entry = {s: {OLD_KEYS.get(k, k): v for k, v in r.items()} for s, r in entry.items()}
+            entry = {"seeds": previous.get("seeds"),
+                     "settings": (previous.get("settings") or {}).get(env),
+                     "wall_clock_s": previous.get("wall_clock_s"), "date": previous.get("date"),
+                     "command": previous.get("command"), "strategies": entry}
+        envs[env] = entry
+    envs.update(new_envs)
+    return {"quick": quick, "envs": {env: envs[env] for env in SETTINGS if env in envs}}
 
 
 def markdown(res: dict) -> str:
     header = ("| env | strategy | final eval return (mean, 95 % CI) | env steps to reach None's "
               "final | fraction of None's steps |")
-    intro = (f"Seeds: {res['seeds']}; wall-clock {res['wall_clock_s'] / 60:.1f} min; "
-             f"command `{res['command']}`.")
-    lines = [intro, "", header, "|---|---|---|---|---|"]
-    for env, by in res["envs"].items():
-        for s, r in by.items():
+    lines = []
+    for env, entry in res["envs"].items():
+        wall = entry.get("wall_clock_s")
+        wall = "?" if wall is None else f"{wall / 60:.1f} min"
+        settings = " ".join(entry.get("settings") or [])
+        lines.append(f"{env}: {entry.get('seeds')} seeds, `{settings}`, {entry.get('date')}, "
+                     f"wall-clock {wall}, command `{entry.get('command')}`.")
+    lines += ["", header, "|---|---|---|---|---|"]
+    for env, entry in res["envs"].items():
+        for s, r in entry["strategies"].items():
             frac = r["steps_fraction_to_none_final"]
             frac = "never" if frac is None else f"{frac:.2f}"
             reach = r["steps_to_reach_none_final"]
             reach = "—" if reach is None else int(reach)
-            ci = r["final_return_ci95"]
-            ci = "—" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
+            ci = r.get("final_return_ci95")
+            if ci is None and r.get("final_return_std") is not None:
+                ci = f"± {r['final_return_std']:.2f} (std)"
+            elif ci is None:
+                ci = "—"
+            else:
+                ci = f"[{ci[0]:.2f}, {ci[1]:.2f}]"
             lines.append(f"| {env} | {s} | {r['final_return_mean']:.2f} {ci} | {reach} | "
                          f"{frac} |")
     return "\n".join(lines) + "\n"
@@ -135,17 +170,26 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=None,
                    help="total env steps of every run (default: the presets', 30k / 20k)")
+    p.add_argument("--envs", nargs="+", choices=list(SETTINGS), default=list(SETTINGS),
+                   help="which envs to run (the others' entries in the JSON are kept)")
     p.add_argument("--root", default="runs/bench-gh_point")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args()
     seeds = 2 if args.quick else args.seeds
     root = Path(args.root + ("-quick" if args.quick else ""))
-    t0 = time.time()
-    run_all(root, seeds, args.quick, args.steps)
-    res = summarise(root, seeds, time.time() - t0, args.quick, args.steps)
     name = "gh_point_quick" if args.quick else "gh_point"
+    command = " ".join(["python benchmarks/gh_point.py", *sys.argv[1:]])
+    new_envs = {}
+    for env in args.envs:
+        t0 = time.time()
+        run_env(root, env, seeds, args.quick, args.steps)
+        new_envs[env] = summarise_env(root, env, seeds, time.time() - t0, args.quick,
+                                      args.steps, command)
+    path = RESULTS / f"{name}.json"
+    previous = json.loads(path.read_text()) if path.exists() else None
+    res = merged(previous, new_envs, args.quick)
     write_results(name, res, markdown(res))
-    write_report([root], RESULTS / name)
+    write_report([root / env for env in args.envs], RESULTS / name)
     print(markdown(res))
 
 
