@@ -14,7 +14,8 @@ RELABELABLE = {e.name for e in TASK_FAMILIES.entries() if e.trait("relabelable")
 FAST = [n for n in TASK_FAMILIES.names() if n != "ML45"]
 
 
-@pytest.mark.parametrize("name", FAST)
+@pytest.mark.parametrize("name", [  # ML10's check builds its benchmark: ≈ 18 s
+    pytest.param(n, marks=pytest.mark.slow) if n == "ML10" else n for n in FAST])
 def test_every_family_passes(name: str) -> None:
     results = check.check_env_name(name, steps=48)
     assert [r.check for r in results] == list(check.CHECKS)

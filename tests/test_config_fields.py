@@ -103,7 +103,9 @@ def test_every_algorithm_has_a_case() -> None:
     assert set(CASES) == set(CONFIG_TYPES)
 
 
-@pytest.mark.parametrize("algo", sorted(CASES))
+@pytest.mark.parametrize("algo", [  # the three whose walks take 30-40 s: slow
+    pytest.param(a, marks=pytest.mark.slow) if a in ("diayn", "hiro", "vmpo") else a
+    for a in sorted(CASES)])
 def test_every_config_field_is_read_by_what_trains(tmp_path, algo: str) -> None:
     read: set[str] = set()
     for i, make in enumerate(CASES[algo]):

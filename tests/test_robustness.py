@@ -581,6 +581,7 @@ def test_every_field_rejects_every_fixed_bad_value() -> None:
 
 @settings(max_examples=150, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.slow
 @given(case=bad_overrides())
 def test_property_bad_overrides_fail_cleanly_and_write_nothing(case) -> None:
     preset, overrides = case

@@ -44,6 +44,7 @@ def _comparable(rows: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in rows]
 
 
+@pytest.mark.slow
 def test_quickstart_end_to_end(tmp_path: Path) -> None:
     run_dir = tmp_path / "qs"
     proc = _cli("train", "quickstart", *TINY, "--run-dir", str(run_dir), "--no-progress")

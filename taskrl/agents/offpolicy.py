@@ -90,6 +90,16 @@ class JittedOffPolicyAgent:
             JittedOffPolicyAgent._COMPILED[full] = tuple(jax.jit(f) for f in fns)
         return JittedOffPolicyAgent._COMPILED[full]
 
+    def _shared_init(self, key: tuple[Any, ...], init_state: Any) -> Any:
+        """:func:`~taskrl.agents.state.jit_init` of ``init_state(seed) -> state``, shared like
+        :meth:`_shared_jit` (one compile per shapes and settings, not per instance)."""
+        from taskrl.agents.state import jit_init
+
+        full = (type(self).__name__, *key, "init")
+        if full not in JittedOffPolicyAgent._COMPILED:
+            JittedOffPolicyAgent._COMPILED[full] = (jit_init(init_state),)
+        return JittedOffPolicyAgent._COMPILED[full][0]
+
     def act(self, obs: np.ndarray, task: np.ndarray, rng: np.random.Generator | None = None,
             deterministic: bool = False) -> np.ndarray:
         return self.act_from(self._policy_out(self.state.actor, obs, task), rng, deterministic)

@@ -28,3 +28,18 @@ def state_from_leaves(template: Any, leaves: list[np.ndarray]) -> Any:
     return jax.tree_util.tree_unflatten(
         treedef, [jnp.asarray(x, dtype=w.dtype) for x, w in zip(leaves, ref, strict=True)]
     )
+
+
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 0}
+"""XLA options for functions that run once: parameter initialisation is a chain of small
+threefry / truncated-normal computations whose optimised compile (about 0.7 s each on 2 CPU
+cores) costs more than running them unoptimised; level 0 compiles a 1-layer GTrXL's init in
+2.0 s instead of 4.2 s (op by op, eagerly: 9.7 s). The values may differ from the optimised
+program's in the last bit (float reassociation), never more."""
+
+
+def jit_init(fn: Any) -> Any:
+    """``jax.jit`` of a state initialiser ``fn(seed) -> state`` (or any function called once
+    per agent), compiled at XLA optimisation level 0 (:data:`INIT_COMPILER_OPTIONS`): one
+    compile for the whole initial state instead of one per eager operation."""
+    return jax.jit(fn, compiler_options=INIT_COMPILER_OPTIONS)

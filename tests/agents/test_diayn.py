@@ -77,6 +77,7 @@ def test_hippo_loads_diayn_skills_and_their_normaliser(toy_run) -> None:
         HiPPOTrainer(replace(target_cfg, skills_from=str(root.parent / "diayn-nothing")))
 
 
+@pytest.mark.slow
 def test_resume_matches_uninterrupted_run(full_and_resumed, resumed_metrics) -> None:
     cfg = replace(TOY, n_envs=2, rollout_length=16, n_epochs=1, n_minibatches=2,
                   total_steps=128, eval_every=64, checkpoint_every=64, disc_updates=2,
@@ -107,6 +108,7 @@ def test_fig2_6_presets() -> None:
     assert "diayn-hopperblock-quick" in PRESETS
 
 
+@pytest.mark.slow
 def test_diayn_preset_runs_on_a_mujoco_robot(tmp_path) -> None:
     cfg = replace(get_preset("diayn-hopperblock-quick"), env="HopperBlock:walls=false,horizon=20",
                   n_envs=2, rollout_length=16, n_epochs=1, n_minibatches=2, total_steps=32,
@@ -147,6 +149,7 @@ def _end_positions(trainer: DIAYNTrainer) -> np.ndarray:
     return np.linalg.norm(ends[:, None] - ends[None], axis=-1)[np.triu_indices(len(ends), 1)]
 
 
+@pytest.mark.slow
 def test_snn_skills_spread_over_the_position_grid() -> None:
     """SNN4HRL on the point mass (grid MI bonus + the proxy speed reward): after training
     every pair of skills ends far apart, unlike the untrained ones."""

@@ -20,6 +20,7 @@ from taskrl.agents.hippo import (
     hiervpg_loss,
     hippo_loss,
 )
+from taskrl.agents.state import jit_init
 from taskrl.distributions import gaussian_log_prob
 
 
@@ -180,36 +181,34 @@ def test_latent_baseline_unbiased_monte_carlo():
     skill = SkillPolicy(act_dim, hidden=(16, 16))
     robot = jax.random.normal(k_o, (d_robot,))
     tr = jnp.asarray(0.6)
-    params = skill.init(k_init, robot, tr, jnp.zeros(n_skills))
+    params = jit_init(skill.init)(k_init, robot, tr, jnp.zeros(n_skills))
     z_idx = jax.random.randint(k_z, (m,), 0, n_skills)
     z = jax.nn.one_hot(z_idx, n_skills)
     base = LatentBaseline()
-    bp = base.init(k_b, robot, z[0])
-    b = base.apply(bp, jnp.broadcast_to(robot, (m, d_robot)), z) + 5.0 * z_idx
+    bp = jit_init(base.init)(k_b, robot, z[0])
+    b = jax.jit(base.apply)(bp, jnp.broadcast_to(robot, (m, d_robot)), z) + 5.0 * z_idx
     assert float(jnp.std(b)) > 1.0
 
-    mean, log_std = skill.apply(params, robot, tr, z)
+    mean, log_std = jax.jit(skill.apply)(params, robot, tr, z)
     actions = mean + jnp.exp(log_std) * jax.random.normal(k_a, mean.shape)
 
     def term(p, a, zz, bb):
         mu, ls = skill.apply(p, robot, tr, zz)
         return gaussian_log_prob(a, mu, ls) * bb
 
-    grads = jax.vmap(jax.grad(term), in_axes=(None, 0, 0, 0))(params, actions, z, b)
-    flat = jnp.concatenate(
-        [g.reshape(m, -1) for g in jax.tree_util.tree_leaves(grads)], axis=1
-    )
-    assert flat.shape[1] > 500
-    t = jnp.mean(flat, 0) / (jnp.std(flat, 0) / np.sqrt(m) + 1e-12)
+    @jax.jit
+    def t_statistics(bb):  # per parameter: mean of the M per-sample terms / its std error
+        grads = jax.vmap(jax.grad(term), in_axes=(None, 0, 0, 0))(params, actions, z, bb)
+        flat = jnp.concatenate(
+            [g.reshape(m, -1) for g in jax.tree_util.tree_leaves(grads)], axis=1
+        )
+        return jnp.mean(flat, 0) / (jnp.std(flat, 0) / np.sqrt(m) + 1e-12)
+
+    t = t_statistics(b)
+    assert t.shape[0] > 500
     assert float(jnp.max(jnp.abs(t))) < 4.5
 
-    grads_ctrl = jax.vmap(jax.grad(term), in_axes=(None, 0, 0, 0))(
-        params, actions, z, 5.0 * actions[:, 0]
-    )
-    flat_c = jnp.concatenate(
-        [g.reshape(m, -1) for g in jax.tree_util.tree_leaves(grads_ctrl)], axis=1
-    )
-    t_c = jnp.mean(flat_c, 0) / (jnp.std(flat_c, 0) / np.sqrt(m) + 1e-12)
+    t_c = t_statistics(5.0 * actions[:, 0])
     assert float(jnp.max(jnp.abs(t_c))) > 10.0
 
 
@@ -277,14 +276,14 @@ def test_hiervpg_gradient_equals_hippo_at_ratio_one():
     adv_h = jax.random.normal(keys[5], (batch,))
     decision = jnp.arange(batch) % 4 == 0
     manager, skill = Manager(n_skills), SkillPolicy(act_dim)
-    params = (manager.init(keys[6], obs, tr), skill.init(keys[7], robot, tr, z))
+    params = (jit_init(manager.init)(keys[6], obs, tr), jit_init(skill.init)(keys[7], robot, tr, z))
 
     def log_probs(p):
         logp_h = categorical_log_prob(manager.apply(p[0], obs, tr), z_idx)
         mean, log_std = skill.apply(p[1], robot, tr, z)
         return logp_h, gaussian_log_prob(actions, mean, log_std)
 
-    old_h, old_l = log_probs(params)
+    old_h, old_l = jax.jit(log_probs)(params)
 
     def clipped(p):
         lh, ll = log_probs(p)

@@ -51,7 +51,8 @@ def test_smoke_list_covers_every_variant_and_env() -> None:
         "snakegather", "antgather", "hopperblock", "halfcheetahblock"}
 
 
-@pytest.mark.parametrize("name", SMOKE)
+@pytest.mark.parametrize("name", [  # the MuJoCo robots' runs: slow (≈ 11-17 s each)
+    n if "snakegather" in n else pytest.param(n, marks=pytest.mark.slow) for n in SMOKE])
 def test_quick_preset_runs_end_to_end(tmp_path, name: str) -> None:
     cfg = _tiny(get_preset(name))
     result = Run.create(cfg, tmp_path / "r").train(progress=False)
@@ -133,6 +134,7 @@ def test_pretrained_skills_are_loaded(tmp_path) -> None:
         HiPPOTrainer(replace(source, skills_from=str(tmp_path / "empty")))
 
 
+@pytest.mark.slow
 def test_skills_cli_on_a_trained_run(tmp_path, capsys, monkeypatch) -> None:
     from taskrl.cli import main
 

@@ -72,6 +72,7 @@ def test_point_mass_reaching_is_learned(toy) -> None:
     assert np.isfinite(rows[-1]["low/q_loss"])
 
 
+@pytest.mark.slow
 def test_resume_matches_uninterrupted_run(full_and_resumed, resumed_metrics) -> None:
     cfg = replace(TOY, env="PointMass:horizon=10,reward=dense,com_obs=true", n_envs=2,
                   steps_per_loop=8, updates_per_loop=10, batch_size=8, warmup_steps=16,
@@ -82,6 +83,7 @@ def test_resume_matches_uninterrupted_run(full_and_resumed, resumed_metrics) -> 
     assert resumed_metrics(resumed.run_dir) == resumed_metrics(full.run_dir)
 
 
+@pytest.mark.slow
 def test_fig2_7_presets_and_a_mujoco_smoke_run(tmp_path) -> None:
     for key, env in (("snakegather", "SnakeGather"), ("antgather", "AntGather"),
                      ("hopperblock", "HopperBlock"), ("halfcheetahblock", "HalfCheetahBlock")):

@@ -120,6 +120,7 @@ def test_ml45_quick_preset_runs_end_to_end(tmp_path) -> None:
     _check_evals(_evals(run.run_dir), ("train",))
 
 
+@pytest.mark.slow
 def test_task_ids_reach_replay_and_trial_success_is_logged() -> None:
     # capacity batch × t_target = 27 segments = all 9 loops × 3 envs
     tr = VMPOTrainer(tiny(get_preset("ml10-rewards-quick"), n_envs=3, segment_length=32,

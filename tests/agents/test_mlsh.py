@@ -32,6 +32,7 @@ def _heights(trainer: HiPPOTrainer) -> np.ndarray:
     return np.stack([e.unwrapped.wall_heights for e in trainer.sampler.envs])
 
 
+@pytest.mark.slow
 def test_schedule_phases_layouts_and_manager_resets() -> None:
     tr = HiPPOTrainer(CFG.validate())
     history = []

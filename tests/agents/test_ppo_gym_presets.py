@@ -36,7 +36,9 @@ def test_gym_presets_registered_with_the_standard_settings() -> None:
     assert thesis.minibatch_size is None and not thesis.ortho_init
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [  # two in the inner loop, the others with the slow tests
+    n if n in ("ppo-invertedpendulum", "ppo-hopper") else pytest.param(n, marks=pytest.mark.slow)
+    for n in NAMES])
 def test_gym_preset_trains_a_tiny_budget(tmp_path, name: str) -> None:
     cfg = get_preset(name)
     cfg = replace(cfg, env=cfg.env + ":max_episode_steps=50", rollout_length=64,

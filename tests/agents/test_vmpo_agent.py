@@ -45,8 +45,8 @@ def test_bootstrap_value_is_the_denormalised_value_after_the_cached_history(agen
     assert v.shape == (N,) and v.dtype == np.float32
     # The learner's segment pass over the four observations, value at the last one, σ n + μ.
     p = agent.state.params
-    _, _, v_norm, _ = agent.net.apply(p, jnp.asarray(obs), agent.initial_core_state(N),
-                                      jnp.asarray(resets))
+    _, _, v_norm, _ = jax.jit(agent.net.apply)(p, jnp.asarray(obs), agent.initial_core_state(N),
+                                               jnp.asarray(resets))
     tid = jnp.broadcast_to(jnp.asarray(task_ids)[:, None], (N, 4))
     expect = unnormalize(agent.state.popart, select_task(v_norm, tid), tid)[:, 3]
     np.testing.assert_allclose(v, expect, rtol=1e-4, atol=1e-4)

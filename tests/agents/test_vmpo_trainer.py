@@ -61,7 +61,8 @@ def test_recurrent_core_state_is_stored_per_segment() -> None:
     assert np.abs(h0[8:]).sum() > 0  # later ones carry the GRU state at their start
 
 
-@pytest.mark.parametrize("preset", ["vmpo-cue-gtrxl", "vmpo-ant-replay4"])
+@pytest.mark.parametrize("preset", [pytest.param("vmpo-cue-gtrxl", marks=pytest.mark.slow),
+                                    "vmpo-ant-replay4"])
 def test_presets_run_end_to_end(tmp_path, preset: str) -> None:
     cfg = replace(get_preset(preset), n_envs=2, segment_length=8, batch_size=2, total_steps=64,
                   eval_every=32, checkpoint_every=32, eval_episodes=1, d_model=16, memory_len=8)
@@ -74,7 +75,7 @@ def test_presets_run_end_to_end(tmp_path, preset: str) -> None:
     assert any("loss" in r for r in rows)
 
 
-@pytest.mark.parametrize("env", ["CueRecall", "Ant-v5"])
+@pytest.mark.parametrize("env", [pytest.param("CueRecall", marks=pytest.mark.slow), "Ant-v5"])
 def test_vmpo_resume_matches_uninterrupted_run(full_and_resumed, resumed_metrics,
                                                env: str) -> None:
     """Checkpoint mid-episode, rebuild the trainer from it, and continue: same metrics."""

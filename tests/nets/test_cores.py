@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from taskrl.agents.state import jit_init
 from taskrl.nets.cores import GTrXLState, make_core
 
 B, T, D_IN, D = 3, 6, 4, 8
@@ -35,7 +36,7 @@ def core(request):
     model = make_core(kind, **KINDS[kind])
     x, resets = _inputs()
     state0 = model.initial_state(B)
-    params = model.init(jax.random.key(0), x[:, :T], state0, resets[:, :T])
+    params = jit_init(model.init)(jax.random.key(0), x[:, :T], state0, resets[:, :T])
     seg = jax.jit(model.apply)
     step = jax.jit(lambda p, *a: model.apply(p, *a, method="step"))
     return {

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from taskrl.agents.state import jit_init
 from taskrl.nets.gtrxl import GRUGate, GTrXL, _skew, attention_mask
 
 B, T, M, D_IN = 3, 8, 8, 5
@@ -31,7 +32,8 @@ def net():
     resets = np.zeros((B, 2 * T), bool)
     resets[0, 5] = resets[1, 11] = resets[2, 0] = resets[2, 9] = True
     mem0, valid0 = model.initial_memory(B)
-    params = model.init(jax.random.key(0), x[:, :T], mem0, valid0, jnp.asarray(resets[:, :T]))
+    params = jit_init(model.init)(jax.random.key(0), x[:, :T], mem0, valid0,
+                                  jnp.asarray(resets[:, :T]))
     apply = jax.jit(model.apply)
     step = jax.jit(lambda p, *a: model.apply(p, *a, method=GTrXL.step))
     return {
@@ -158,8 +160,7 @@ def test_network_starts_near_input_projection(net):
 def test_segments_with_memory_equal_one_long_segment(net):
     """Two segments of T with memory (M ≥ T) == one segment of 2T: same second half."""
     out, mem2, valid2 = two_segments(net, net["x"], net["resets"])
-    long_model = GTrXL(**CFG)
-    long_out, long_mem, long_valid = long_model.apply(
+    long_out, long_mem, long_valid = net["apply"](  # the same model on one segment of 2T
         net["params"], net["x"], net["mem0"], net["valid0"], net["resets"]
     )
     np.testing.assert_allclose(out[:, T:], long_out[:, T:], atol=ATOL)
@@ -256,7 +257,7 @@ def test_table_formulation_equals_shift(net):
     junk = jax.random.normal(jax.random.key(8), net["mem0"].shape)
     valid = jnp.asarray(np.random.default_rng(4).random((B, M)) < 0.6)
     a = net["apply"](net["params"], x, junk, valid, resets)
-    b = table.apply(net["params"], x, junk, valid, resets)
+    b = jax.jit(table.apply)(net["params"], x, junk, valid, resets)
     for u, w in zip(a, b, strict=True):
         np.testing.assert_allclose(u, w, atol=ATOL)
 

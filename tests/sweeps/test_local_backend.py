@@ -56,6 +56,7 @@ def test_trial_command_lines(tmp_path: Path) -> None:
     backend.cancel()
 
 
+@pytest.mark.slow
 def test_quickstart_sweep_of_two_seeds(tmp_path: Path) -> None:
     """2 seeds of the quickstart preset through the backend: two ordinary run directories, the
     seeds in their configs, metrics up to total_steps with evaluations, results and progress."""

@@ -6,6 +6,7 @@ Meta-World's ``step``) so an episode costs a few hundred env steps.
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
@@ -85,6 +86,43 @@ def test_splits_task_ids_and_goals(bench):
         task_rand_vec(again.tasks["test"]["lever-pull-v3"][7]),
         task_rand_vec(bench.tasks["test"]["lever-pull-v3"][7]),
     )
+
+
+@pytest.mark.slow
+def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch):
+    """A cache miss builds with Meta-World and writes the file; a hit reads it without calling
+    Meta-World and gives the same classes and tasks, byte for byte; a damaged file is rebuilt."""
+    import metaworld
+
+    from taskrl.tasks.metaworld import benchmark as mwb
+
+    monkeypatch.setenv("TASKRL_CACHE_DIR", str(tmp_path))
+    mwb._metaworld_benchmark.cache_clear()
+    built = load_benchmark("ML10", seed=3)
+    path = mwb.tasks_cache_path("ML10", 3)
+    assert path.is_relative_to(tmp_path) and path.exists()
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("Meta-World was asked to build a cached benchmark")
+
+    mwb._metaworld_benchmark.cache_clear()
+    with monkeypatch.context() as m:
+        m.setattr(metaworld, "ML10", no_build)
+        read = load_benchmark("ML10", seed=3)
+    assert read.classes == built.classes and read.task_names == built.task_names
+    assert read.env_classes == built.env_classes
+    for split in ("train", "test"):
+        for name, tasks in built.tasks[split].items():
+            assert [(t.env_name, t.data) for t in read.tasks[split][name]] == [
+                (t.env_name, t.data) for t in tasks]
+    assert read.trial_env(REACH if REACH in read.classes["train"] else read.classes["train"][0])
+
+    path.write_text("{not json")
+    mwb._metaworld_benchmark.cache_clear()
+    rebuilt = load_benchmark("ML10", seed=3)
+    assert rebuilt.task_names == built.task_names
+    assert json.loads(path.read_text())["train"][0]["env_name"] == built.classes["train"][0]
+    mwb._metaworld_benchmark.cache_clear()
 
 
 def test_goal_observable_copy_has_the_same_goal(bench):

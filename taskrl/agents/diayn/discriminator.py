@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from taskrl.agents.state import state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
 from taskrl.nets.mlp import MLP
 from taskrl.nets.normalizer import ObsNormState, apply_obs_norm, init_obs_norm, update_obs_norm
 
@@ -42,10 +42,13 @@ class Discriminator:
         self.feat_dim, self.n_skills, self.clip = feat_dim, n_skills, clip
         self.net = MLP(tuple(hidden), n_skills)
         self.opt = optax.adam(lr)
-        key, k_init = jax.random.split(jax.random.PRNGKey(seed))
-        params = self.net.init(k_init, jnp.zeros((1, feat_dim)))
-        self.state = DiscriminatorState(params, self.opt.init(params), init_obs_norm(feat_dim),
-                                        key)
+        def init_state(seed: jax.Array) -> DiscriminatorState:
+            key, k_init = jax.random.split(jax.random.PRNGKey(seed))
+            params = self.net.init(k_init, jnp.zeros((1, feat_dim)))
+            return DiscriminatorState(params, self.opt.init(params), init_obs_norm(feat_dim),
+                                      key)
+
+        self.state = jit_init(init_state)(seed)
         self._reward = jax.jit(self._reward_impl)
         self._update = jax.jit(self._update_impl, static_argnums=(3, 4))
 

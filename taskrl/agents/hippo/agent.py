@@ -38,7 +38,7 @@ from taskrl.agents.hippo.networks import LatentBaseline, Manager, SkillPolicy, w
 from taskrl.agents.onpolicy import bootstrap_truncated_rewards, minibatch_epochs
 from taskrl.agents.ppo.losses import gae, normalize_advantages
 from taskrl.agents.ppo.networks import ValueNet
-from taskrl.agents.state import state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
 from taskrl.distributions import gaussian_log_prob
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 
@@ -82,7 +82,7 @@ class HiPPOAgent:
         self.baseline = LatentBaseline(hp.baseline_hidden) if hp.latent_baseline else ValueNet(
             hp.baseline_hidden)
         self.opt = optax.adam(hp.lr)
-        self.state = self._init_state(seed)
+        self.state = jit_init(self._init_state)(seed)
         self._act = jax.jit(self._act_impl)
         self._values = jax.jit(self._values_impl)
         self._update = jax.jit(self._update_impl)

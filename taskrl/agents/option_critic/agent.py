@@ -35,7 +35,7 @@ import optax
 
 from taskrl.agents.onpolicy import minibatch_epochs
 from taskrl.agents.option_critic.hyperparams import OptionCriticHyperparams
-from taskrl.agents.state import state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
 from taskrl.distributions import gaussian_entropy, gaussian_log_prob
 from taskrl.nets.mlp import MLP
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
@@ -84,9 +84,12 @@ class OptionCriticAgent:
         self.obs_dim, self.act_dim, self.hp = obs_dim, act_dim, hp
         self.nets = OptionNets(hp.n_options, act_dim, tuple(hp.hidden), hp.init_log_std)
         self.opt = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), optax.adam(hp.lr))
-        key, k_init = jax.random.split(jax.random.PRNGKey(seed))
-        params = self.nets.init(k_init, jnp.zeros((1, obs_dim)))
-        self.state = OCState(params, self.opt.init(params), init_obs_norm(obs_dim), key)
+        def init_state(seed: jax.Array) -> OCState:
+            key, k_init = jax.random.split(jax.random.PRNGKey(seed))
+            params = self.nets.init(k_init, jnp.zeros((1, obs_dim)))
+            return OCState(params, self.opt.init(params), init_obs_norm(obs_dim), key)
+
+        self.state = jit_init(init_state)(seed)
         self._act = jax.jit(self._act_impl)
         self._update = jax.jit(self._update_impl)
 

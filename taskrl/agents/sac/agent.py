@@ -42,7 +42,7 @@ class SACAgent(JittedOffPolicyAgent):
         self.policy = Policy(hp.hidden, act_dim, hp.rlkit_init, dtype)
         self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
-        self.state = self._init_state(seed)
+        self.state = self._shared_init((obs_dim, act_dim, task_dim, hp), self._init_state)(seed)
         self._update_many, self._dist, self._value = self._shared_jit(
             (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
             self._value_impl)

@@ -43,7 +43,7 @@ class TD3Agent(JittedOffPolicyAgent):
         self.policy = DeterministicPolicy(hp.hidden, act_dim, hp.rlkit_init, dtype)
         self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
-        self.state = self._init_state(seed)
+        self.state = self._shared_init((obs_dim, act_dim, task_dim, hp), self._init_state)(seed)
         self._update_many, self._act, self._value = self._shared_jit(
             (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
             self._value_impl)

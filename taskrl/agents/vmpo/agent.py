@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from taskrl.agents.state import state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
 from taskrl.agents.vmpo.hyperparams import VMPOHyperparams
 from taskrl.agents.vmpo.losses import (
     VMPOMultipliers,
@@ -73,7 +73,7 @@ class VMPOAgent:
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
         self.opt = make_optimizer(settings)
-        self.state = self._init(seed)
+        self.state = jit_init(self._init)(seed)
         self._learn = jax.jit(self._learn_impl)
         self._step = jax.jit(self._step_impl)
         self._value = jax.jit(self._value_impl)

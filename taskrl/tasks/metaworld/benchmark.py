@@ -4,7 +4,10 @@
 * **Splits.** :func:`load_benchmark` wraps ``metaworld.ML10(seed)`` / ``metaworld.ML45(seed)``:
   per split the task classes (ordered as Meta-World lists them) and the ``Task`` objects, 50
   goals per class. Building a benchmark resets every class 50 times (≈ 8 s for ML10, ≈ 27 s
-  for ML45 on the project machine), so benchmarks are cached per ``(name, seed)`` in-process.
+  for ML45 on the project machine), so benchmarks are cached per ``(name, seed)`` in-process,
+  and the task lists on disk (:func:`tasks_cache_path`: JSON of each ``Task``'s class name
+  and data bytes, keyed by benchmark, seed and Meta-World version; written atomically; a file
+  that does not read back is rebuilt). The task data is what ``metaworld.ML10(seed)`` made.
 * **Task ids.** :attr:`MetaWorldBenchmark.task_names` lists train classes, then test classes;
   a class's index there is its stable task id (used only by PopArt, §2.4 / §5.2.2), and
   ``num_tasks`` is that list's length (15 for ML10, 50 for ML45). Ids do not depend on the
@@ -26,10 +29,14 @@
 
 from __future__ import annotations
 
+import base64
 import functools
+import json
+import os
 import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -43,6 +50,7 @@ __all__ = [
     "goal_observable_task",
     "load_benchmark",
     "task_rand_vec",
+    "tasks_cache_path",
 ]
 
 BENCHMARKS = ("ML10", "ML45")
@@ -144,11 +152,65 @@ def _group(tasks: Sequence[Any], names: Sequence[str]) -> dict[str, list[Any]]:
     return out
 
 
-@functools.lru_cache(maxsize=4)
-def _metaworld_benchmark(name: str, seed: int) -> Any:
+@dataclass(frozen=True)
+class _Built:
+    """What :func:`load_benchmark` reads from a ``metaworld.ML10`` / ``ML45`` object."""
+
+    train_classes: dict[str, Any]
+    test_classes: dict[str, Any]
+    train_tasks: list[Any]
+    test_tasks: list[Any]
+
+
+def tasks_cache_path(name: str, seed: int) -> Path:
+    """Where the task lists of ``name`` / ``seed`` are kept: ``<taskrl cache dir>/metaworld/``
+    (``$TASKRL_CACHE_DIR``, else ``$XDG_CACHE_HOME/taskrl``, else ``~/.cache/taskrl``)."""
+    from importlib.metadata import version
+
+    from taskrl.tasks.metaworld.encoders import default_cache_dir
+
+    return (default_cache_dir() / "metaworld"
+            / f"{name}-seed{seed}-metaworld{version('metaworld')}.json")
+
+
+def _read_tasks(path: Path) -> dict[str, list[Any]] | None:
     import metaworld
 
-    return getattr(metaworld, name)(seed=seed)
+    try:
+        raw = json.loads(path.read_text())
+        return {split: [metaworld.Task(env_name=t["env_name"],
+                                       data=base64.b64decode(t["data"]))
+                        for t in raw[split]] for split in ("train", "test")}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _write_tasks(path: Path, tasks: dict[str, list[Any]]) -> None:
+    payload = {split: [{"env_name": t.env_name, "data": base64.b64encode(t.data).decode()}
+                       for t in ts] for split, ts in tasks.items()}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(payload))
+        os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+    except OSError:
+        pass  # a read-only cache dir costs the rebuild next time, nothing else
+
+
+@functools.lru_cache(maxsize=4)
+def _metaworld_benchmark(name: str, seed: int) -> _Built:
+    import metaworld
+    from metaworld import env_dict
+
+    split_classes = getattr(env_dict, f"{name}_V3")
+    path = tasks_cache_path(name, seed)
+    tasks = _read_tasks(path)
+    if tasks is None:
+        mw = getattr(metaworld, name)(seed=seed)
+        tasks = {"train": list(mw.train_tasks), "test": list(mw.test_tasks)}
+        _write_tasks(path, tasks)
+    return _Built(dict(split_classes["train"]), dict(split_classes["test"]), tasks["train"],
+                  tasks["test"])
 
 
 def load_benchmark(name: str = "ML10", seed: int = 0) -> MetaWorldBenchmark:
