@@ -141,13 +141,14 @@ def test_network_shapes_and_inputs():
     z = jax.nn.one_hot(jnp.arange(10) % n_skills, n_skills)
 
     manager = Manager(n_skills)
-    mp = manager.init(key, obs, tr)
-    assert manager.apply(mp, obs, tr).shape == (10, n_skills)
+    mp = jit_init(manager.init)(key, obs, tr)
+    assert jax.jit(manager.apply)(mp, obs, tr).shape == (10, n_skills)
     assert mp["params"]["MLP_0"]["Dense_0"]["kernel"].shape == (d_full + 1, 32)
 
     skill = SkillPolicy(act_dim)
-    sp = skill.init(key, robot, tr, z)
-    mean, log_std = skill.apply(sp, robot, tr, z)
+    sp = jit_init(skill.init)(key, robot, tr, z)
+    skill_apply = jax.jit(skill.apply)
+    mean, log_std = skill_apply(sp, robot, tr, z)
     assert mean.shape == log_std.shape == (10, act_dim)
     np.testing.assert_array_equal(log_std, 0.0)  # initial std 1, state-independent
     gp = sp["params"]["GaussianPolicy_0"]
@@ -157,11 +158,11 @@ def test_network_shapes_and_inputs():
     assert gp["log_std"].shape == (act_dim,)
     # the skill network is one network: changing z changes the mean
     z2 = jax.nn.one_hot((jnp.arange(10) + 1) % n_skills, n_skills)
-    assert not np.allclose(mean, skill.apply(sp, robot, tr, z2)[0])
+    assert not np.allclose(mean, skill_apply(sp, robot, tr, z2)[0])
 
     base = LatentBaseline()
-    bp = base.init(key, obs, z)
-    assert base.apply(bp, obs, z).shape == (10,)
+    bp = jit_init(base.init)(key, obs, z)
+    assert jax.jit(base.apply)(bp, obs, z).shape == (10,)
     k = bp["params"]["ValueNet_0"]["MLP_0"]["Dense_0"]["kernel"]
     assert k.shape == (d_full * n_skills + d_full + n_skills, 32)
 
