@@ -173,10 +173,16 @@ def evaluate_on_tasks(
 ) -> np.ndarray:
     """Undiscounted return of the deterministic policy (tanh of the mean) on each task.
 
-    All tasks run in lockstep with one batched policy call per step. Returns ``(n_tasks,)``.
+    All tasks run in lockstep with one batched policy call per step; a family with
+    ``batch_dynamics`` (the point families) also steps them as one array
+    (:meth:`~taskrl.tasks.base.TaskFamily.batch_returns`: the same dynamics and reward, no
+    Python loop over envs). Returns ``(n_tasks,)``.
     """
-    envs = envs if envs is not None else [make_env() for _ in tasks]
     tasks = np.asarray(tasks, np.float32)
+    family = envs[0] if envs else make_env()
+    if getattr(family, "batch_dynamics", False):
+        return family.batch_returns(tasks, lambda obs: policy.act(obs, tasks, None, True))
+    envs = envs if envs is not None else [family, *(make_env() for _ in tasks[1:])]
     ep = run_episodes(envs, lambda obs, first: policy.act(obs, tasks, None, True),
                       options=[{"task": z} for z in tasks])
     return ep.returns

@@ -8,7 +8,9 @@ Algorithm 3, lines 6-8): one source of truth.
 
 from __future__ import annotations
 
+import copy
 from abc import abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, ClassVar
@@ -80,6 +82,11 @@ class TaskFamily(gym.Env):
     state_attrs: ClassVar[tuple[str, ...]] = ()
     """Array attributes holding the dynamics state (besides t, obs and z), for mid-episode
     snapshots (:meth:`get_extra_state`)."""
+    batch_dynamics: ClassVar[bool] = False
+    """Whether :meth:`_reset_state` / :meth:`_step_state` also work on state attributes with a
+    leading batch axis (``_batch_shape``) and the episode ends at the horizon only; then
+    :meth:`batch_returns` plays many tasks at once as arrays (the point families)."""
+    _batch_shape: tuple[int, ...] = ()
 
     def __init__(self) -> None:
         super().__init__()
@@ -146,6 +153,30 @@ class TaskFamily(gym.Env):
         self._obs = None if state["obs"] is None else np.asarray(state["obs"], np.float32)
         for k in self.state_attrs:
             setattr(self, k, np.asarray(state[k], np.asarray(getattr(self, k)).dtype))
+
+    # ---- many tasks at once ------------------------------------------------------------
+    def batch_returns(self, tasks: Array,
+                      act: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """Undiscounted return of one episode per task, every task stepped at once as arrays:
+        the dynamics of :meth:`step` (actions clipped to [-1, 1], ``t`` advanced, then
+        :meth:`_step_state`, reward on ``(obs, action, next_obs, z)``) with a leading batch
+        axis, to the horizon. ``act(obs (n, obs_dim)) -> (n, act_dim)``. Only for families
+        with :attr:`batch_dynamics`; this env's own state is not touched. Returns ``(n,)``."""
+        if not self.batch_dynamics:
+            raise TaskRLError(f"{type(self).__name__} does not step tasks as a batch")
+        z = np.stack([self.check_task(t) for t in np.asarray(tasks, np.float32)])
+        env = copy.copy(self)
+        env._batch_shape = (len(z),)
+        env._t = 0
+        obs = env._reset_state()
+        returns = np.zeros(len(z))
+        while env._t < env.horizon:
+            action = np.clip(np.asarray(act(obs), np.float32), -1.0, 1.0)
+            env._t += 1
+            next_obs = env._step_state(action)
+            returns += np.asarray(env.reward(obs, action, next_obs, z))
+            obs = next_obs
+        return returns
 
     # ---- gymnasium API -----------------------------------------------------------------
     @abstractmethod

@@ -26,6 +26,7 @@ class PointTrajectory(TaskFamily):
     task_dim = 3
     horizon = 15
     state_attrs = ("_pos",)
+    batch_dynamics = True
     sigma = 0.05
 
     def __init__(self) -> None:
@@ -54,7 +55,7 @@ class PointTrajectory(TaskFamily):
         return xp.where(alpha < 0, 0.0, r)
 
     def _reset_state(self) -> np.ndarray:
-        self._pos = np.zeros(2, np.float32)
+        self._pos = np.zeros((*self._batch_shape, 2), np.float32)
         return self._observe()
 
     def _step_state(self, action: np.ndarray) -> np.ndarray:
@@ -62,7 +63,8 @@ class PointTrajectory(TaskFamily):
         return self._observe()
 
     def _observe(self) -> np.ndarray:
-        return np.array([*self._pos, self._t / self.horizon], np.float32)
+        t = np.full((*self._batch_shape, 1), self._t / self.horizon, np.float32)
+        return np.concatenate([self._pos, t], axis=-1)
 
 
 class PointReacher(TaskFamily):
@@ -78,6 +80,7 @@ class PointReacher(TaskFamily):
     task_dim = 6
     horizon = 20
     state_attrs = ("_pos", "_vel")
+    batch_dynamics = True
     goal_slice = slice(2, 4)
     reward_term_names = ("goal", "energy", "safety")
     """Names of the reward terms weighted by w0, w1, w2 (read by ``taskrl fidelity``)."""
@@ -131,8 +134,8 @@ class PointReacher(TaskFamily):
         return xp.stack([xp.arctan2(y, x), xp.sqrt(x**2 + y**2)], axis=-1)
 
     def _reset_state(self) -> np.ndarray:
-        self._pos = np.zeros(2, np.float32)
-        self._vel = np.zeros(2, np.float32)
+        self._pos = np.zeros((*self._batch_shape, 2), np.float32)
+        self._vel = np.zeros((*self._batch_shape, 2), np.float32)
         return self._observe()
 
     def _step_state(self, action: np.ndarray) -> np.ndarray:
@@ -141,4 +144,5 @@ class PointReacher(TaskFamily):
         return self._observe()
 
     def _observe(self) -> np.ndarray:
-        return np.array([*self._pos, *self._vel, self._t / self.horizon], np.float32)
+        t = np.full((*self._batch_shape, 1), self._t / self.horizon, np.float32)
+        return np.concatenate([self._pos, self._vel, t], axis=-1)

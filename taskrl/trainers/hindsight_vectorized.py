@@ -193,8 +193,12 @@ class VectorizedHindsight:
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
             return self._actions(obs.reshape(len(seeds), m, obs_dim), tasks, seeds, True)
 
-        ep = run_episodes(envs, policy, options=[{"task": z} for z in tasks.reshape(-1, tasks.shape[-1])])
-        returns = ep.returns.reshape(len(seeds), m)
+        flat = tasks.reshape(-1, tasks.shape[-1])
+        if getattr(envs[0], "batch_dynamics", False):  # the point families: one array step
+            returns = envs[0].batch_returns(flat, lambda obs: policy(obs, None))
+        else:
+            returns = run_episodes(envs, policy, options=[{"task": z} for z in flat]).returns
+        returns = returns.reshape(len(seeds), m)
         return {i: HindsightTrainer.eval_result(r) for i, r in zip(seeds, returns, strict=True)}
 
     # ---- the schedule of Run.train, per seed ------------------------------------------

@@ -463,3 +463,34 @@ def test_point_trajectory_has_no_goal():
     assert env.goal_slice is None
     with pytest.raises(TaskRLError, match="goal"):
         env.achieved_goal(np.zeros((1, 3), np.float32))
+
+
+@pytest.mark.parametrize("cls", [PointTrajectory, PointReacher])
+def test_batch_returns_equal_one_env_per_task(cls):
+    """The array path (all tasks at once) plays the same episodes as one env per task stepped
+    through the gymnasium API: same returns, for a policy that reacts to the observation."""
+    from taskrl.rollout import run_episodes
+
+    env = cls()
+    tasks = env.sample_tasks(np.random.default_rng(5), 40)
+    w = np.random.default_rng(6).normal(size=(env.observation_space.shape[0], 2))
+
+    def policy(obs):  # deterministic, state-dependent, sometimes outside [-1, 1] (clipped)
+        return np.tanh(obs @ w) * 1.5
+
+    batched = env.batch_returns(tasks, policy)
+    ep = run_episodes([cls() for _ in tasks], lambda obs, first: policy(obs),
+                      options=[{"task": z} for z in tasks])
+    assert batched.shape == (40,) and np.ptp(batched) > 0.1
+    np.testing.assert_allclose(batched, ep.returns, rtol=1e-6, atol=1e-6)
+    assert env._obs is None and env._batch_shape == ()  # the env itself is untouched
+    with pytest.raises(TaskRLError, match="task vector"):
+        env.batch_returns(tasks[:, :-1], policy)
+
+
+def test_batch_returns_need_batch_dynamics():
+    from taskrl.tasks.conditioned import OneTaskFamily
+
+    env = OneTaskFamily(gym.make("Pendulum-v1"), "Pendulum-v1")
+    with pytest.raises(TaskRLError, match="does not step tasks as a batch"):
+        env.batch_returns(np.zeros((2, env.task_dim), np.float32), lambda obs: obs)
