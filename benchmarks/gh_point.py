@@ -18,13 +18,13 @@ seeds, date and wall-clock.
 
 Cost on 2 CPU cores: about 1000 CPU-seconds per PointReacher seed per 10k env steps (the
 vectorised group does not make the updates cheaper on CPU: benchmarks/gh_vectorized.py), so
-PointReacher's 5 seeds x 5 strategies x 20k steps take about 14 hours and PointTrajectory's
-(cheaper updates, 1.3 per env step) about 2 more; on one GPU the seeds of a group share the
-device (``jax.vmap``).
+PointReacher's 5 seeds x 5 strategies x 20k steps take about 14 hours; PointTrajectory's
+(cheaper updates, 1.3 per env step) 5 seeds x 4 strategies x 20k steps took 91 min
+(2026-12-19); on one GPU the seeds of a group share the device (``jax.vmap``).
 
     python benchmarks/gh_point.py                 # full (hours; see above)
     python benchmarks/gh_point.py --seeds 10
-    python benchmarks/gh_point.py --envs PointTrajectory   # about 2 hours
+    python benchmarks/gh_point.py --envs PointTrajectory --steps 20000   # 91 min
     python benchmarks/gh_point.py --quick         # 2 seeds, tiny budget: checks the script runs
 """
 
