@@ -13,13 +13,15 @@ import yaml
 
 from taskrl.run import read_metrics
 
-TRIAL = ("total_steps=400", "warmup_steps=100", "hidden=16,16", "batch_size=32",
+TRIAL = ("total_steps=2000", "warmup_steps=100", "hidden=16,16", "batch_size=32",
          "updates_per_loop=2", "n_candidates=5", "cache_size=10", "eval_every=100",
          "checkpoint_every=100")
-"""A quickstart trial of ~8 s with checkpoints at 100, 200, 300, 400 env steps (the latest two
-kept), so a trial killed mid-run has a checkpoint to resume from. It keeps the preset's 500
-evaluation tasks (≈ 0.9 s per evaluation): with 25 the run ends ≈ 1 s after its first
-checkpoint, before the driver's once-a-second mirror brings one home for the kill tests."""
+"""A quickstart trial of ~10 s with a checkpoint every 100 env steps (the latest two kept), so a
+trial killed mid-run has a checkpoint to resume from. Its 1900 steps after the first checkpoint
+take ≈ 2.5 s: the kill tests need the trial still running once the driver's once-a-second mirror
+has brought a checkpoint home. (It used to be 400 steps, stretched by four 0.9-s evaluations on
+500 tasks; the point families now evaluate as one array step, and a 400-step trial ended before
+the two-node test could kill it: attempts 1, not 2.)"""
 
 
 def comparable(run_dir: Path) -> dict[str, Any]:

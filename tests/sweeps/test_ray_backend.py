@@ -172,5 +172,5 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
             assert (run / name).is_file(), (run, name)
         assert list((run / "tb").glob("events.out.tfevents.*"))
         assert [p.name for p in sorted((run / "checkpoints").glob("*.npz"))] == [
-            "ckpt_0000000300.npz", "ckpt_0000000400.npz"]
+            "ckpt_0000001900.npz", "ckpt_0000002000.npz"]
         assert comparable(run) == comparable(references / f"seed{s}"), f"seed{s}"
