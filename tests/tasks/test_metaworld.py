@@ -91,7 +91,7 @@ def test_splits_task_ids_and_goals(bench):
 @pytest.mark.slow
 def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch):
     """A cache miss builds with Meta-World and writes the file; a hit reads it without calling
-    Meta-World and gives the same classes and tasks, byte for byte; a damaged file is rebuilt."""
+    Meta-World and gives the same classes and tasks, byte for byte; a damaged file is a miss."""
     import metaworld
 
     from taskrl.tasks.metaworld import benchmark as mwb
@@ -117,11 +117,12 @@ def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch)
                 (t.env_name, t.data) for t in tasks]
     assert read.trial_env(REACH if REACH in read.classes["train"] else read.classes["train"][0])
 
-    path.write_text("{not json")
-    mwb._metaworld_benchmark.cache_clear()
-    rebuilt = load_benchmark("ML10", seed=3)
-    assert rebuilt.task_names == built.task_names
+    # a damaged or foreign file reads as a miss (then the benchmark is built and written again,
+    # the path taken above)
     assert json.loads(path.read_text())["train"][0]["env_name"] == built.classes["train"][0]
+    for damaged in ("{not json", '{"train": [{"env_name": "reach-v3"}]}', "[]"):
+        path.write_text(damaged)
+        assert mwb._read_tasks(path) is None
     mwb._metaworld_benchmark.cache_clear()
 
 
