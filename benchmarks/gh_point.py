@@ -48,8 +48,10 @@ from _results import write_results
 
 STRATEGIES = {
     "PointTrajectory": ("none", "random", "advantage", "air"),
-    "PointReacher": ("none", "random", "her", "advantage", "air"),
+    "PointReacher": ("none", "advantage", "air", "her", "random"),
 }
+"""Order of training: on PointReacher (about 3 h a group on 2 cores) the groups that answer the
+open questions first — None, then advantage (does it degrade?), AIR, HER, random."""
 SETTINGS = {
     "PointTrajectory": ("gh-pointtrajectory", ["rlkit_init=true"]),
     "PointReacher": ("gh-pointreacher", ["rlkit_init=true"]),
