@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from taskrl.atomic import write_atomic
 from taskrl.checkpoint import (
     CheckpointError,
     checkpoint_path,
@@ -73,12 +74,7 @@ def _read_jsonl(path: Path) -> tuple[list[dict[str, Any]], bool]:
 
 def _write_jsonl(path: Path, rows: list[dict[str, Any]]) -> None:
     """Replace ``path`` by ``rows`` atomically (temporary file, fsync, rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write("".join(json.dumps(r) + "\n" for r in rows))
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
@@ -159,9 +155,8 @@ class Run:
         trainer = make_trainer(config)
         try:
             (run_dir / "eval").mkdir(parents=True, exist_ok=True)
-            tmp = run_dir / "config.yaml.tmp"
-            tmp.write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
-            os.replace(tmp, run_dir / "config.yaml")
+            write_atomic(run_dir / "config.yaml", yaml.safe_dump(config.to_dict(),
+                                                                 sort_keys=False))
         except OSError as exc:
             _close(trainer)
             raise TaskRLError(f"cannot create run dir {run_dir}: {exc.strerror or exc}; pick "

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import re
 import shutil
 import time
@@ -33,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from taskrl.atomic import write_atomic
 from taskrl.errors import TaskRLError
 from taskrl.sweeps.base import Trial, TrialResult
 
@@ -158,10 +158,7 @@ class SweepPlan:
 
     def write(self) -> None:
         """Rewrite the manifest atomically (a killed driver leaves the old or the new one)."""
-        self.root.mkdir(parents=True, exist_ok=True)
-        tmp = self.manifest_path.with_name(MANIFEST + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
-        os.replace(tmp, self.manifest_path)
+        write_atomic(self.manifest_path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     def record(self, r: TrialResult) -> None:
         """Copy a backend result's state into the manifest's trial of the same name."""

@@ -45,6 +45,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Self
 
+from taskrl.atomic import TMP_SUFFIX, write_atomic
 from taskrl.errors import TaskRLError
 from taskrl.sweeps.base import (
     PollingBackend,
@@ -78,20 +79,13 @@ def _append_only(rel: str) -> bool:
     return name.endswith(".jsonl") or "tfevents" in name
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".sync-tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _files(run_dir: Path) -> list[str]:
     """Relative paths of a run dir's complete files: checkpoints first (see the module
     docstring), temporary files left out."""
     if not run_dir.is_dir():
         return []
     rels = [p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*") if p.is_file()]
-    rels = [r for r in rels if not r.endswith((".tmp", ".sync-tmp"))]
+    rels = [r for r in rels if not r.endswith(TMP_SUFFIX)]
     return sorted(rels, key=lambda r: (not r.startswith("checkpoints/"), r))
 
 
@@ -118,7 +112,7 @@ class TrialWorker:
         """Lay out the run dir from ``files``, start ``argv`` (``RUN_DIR`` replaced; a first
         element of None: this node's Python) and return where it runs."""
         for rel, data in files.items():
-            _write_atomic(self.run_dir / rel, data)
+            write_atomic(self.run_dir / rel, data, fsync=False)
         self.sent = {rel: self._stamp(self.run_dir / rel) for rel in files}
         argv = [sys.executable if a is None else a.replace(RUN_DIR, str(self.run_dir))
                 for a in argv]
@@ -425,7 +419,7 @@ class RayBackend(PollingBackend):
                 with open(path, "ab") as f:
                     f.write(data)
             else:
-                _write_atomic(path, data)
+                write_atomic(path, data, fsync=False)
         keep = set(present)
         for rel in _files(run_dir):
             if rel not in keep:

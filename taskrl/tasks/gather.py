@@ -50,6 +50,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
+from taskrl.atomic import write_atomic
+
 __all__ = ["AntGather", "GatherEnv", "SnakeGather", "lidar"]
 
 
@@ -239,10 +241,7 @@ def _write_xml(xml: str, name: str) -> str:
     os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, f"{name}_{digest}.xml")
     if not os.path.exists(path):
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".xml")
-        with os.fdopen(fd, "w") as f:
-            f.write(xml)
-        os.replace(tmp, path)
+        write_atomic(path, xml, fsync=False)  # a lost file is only written again
     return path
 
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 import base64
 import functools
 import json
-import os
 import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from taskrl.atomic import write_atomic
 from taskrl.errors import TaskRLError
 
 __all__ = [
@@ -189,10 +189,7 @@ def _write_tasks(path: Path, tasks: dict[str, list[Any]]) -> None:
     payload = {split: [{"env_name": t.env_name, "data": base64.b64encode(t.data).decode()}
                        for t in ts] for split, ts in tasks.items()}
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(payload))
-        os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+        write_atomic(path, json.dumps(payload))  # a reader sees the old file or the new one
     except OSError:
         pass  # a read-only cache dir costs the rebuild next time, nothing else
 

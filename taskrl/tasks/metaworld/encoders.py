@@ -40,7 +40,6 @@ import importlib.util
 import json
 import os
 import struct
-import tempfile
 import unicodedata
 import zipfile
 from collections.abc import Callable, Sequence
@@ -49,6 +48,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from taskrl.atomic import write_atomic
 from taskrl.errors import TaskRLError
 from taskrl.tasks.metaworld.language import instruction_vocabulary
 
@@ -138,11 +138,8 @@ class _CachedEncoder:
             return
         vectors = np.stack([self._vectors[w] for w in vocab])
         try:
-            self.cache_path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=self.cache_path.parent, suffix=".npz.tmp")
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, words=np.array(vocab), vectors=vectors)
-            os.replace(tmp, self.cache_path)
+            write_atomic(self.cache_path,
+                         lambda f: np.savez(f, words=np.array(vocab), vectors=vectors))
         except OSError:  # a read-only cache dir only costs recomputation
             pass
 
