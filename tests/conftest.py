@@ -21,6 +21,19 @@ CACHE_MAX_BYTES = 4 * 2**30
 """The cache's size bound (a whole session writes a few hundred MB)."""
 
 
+EXTRA_WORKERS = 1
+"""Workers beyond one per core for ``-n auto``: about a quarter of the suite's wall-clock is
+spent waiting (subprocess start-up, sweep drivers, Ray nodes, killed-and-resumed runs), and
+the extra worker fills it (2 cores: tests/sweeps + test_robustness + the ML10 trainer tests
+took 324 s with 2 workers, 299 s with 3, measured side by side)."""
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto`` (pyproject's addopts): the usable cores plus :data:`EXTRA_WORKERS`."""
+    return len(os.sched_getaffinity(0)) + EXTRA_WORKERS
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """A persistent JAX compilation cache in a session temporary directory, for this process
