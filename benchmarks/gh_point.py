@@ -40,7 +40,7 @@ import numpy as np
 from scipy import stats
 
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
-from taskrl.trainers.hindsight_vectorized import run_vectorized
+from taskrl.trainers.hindsight_vectorized import AXIS_FILE, run_vectorized
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
@@ -87,6 +87,15 @@ def run_env(root: Path, env: str, seeds: int, quick: bool, steps: int | None) ->
                        overrides_for(env, quick, steps))
 
 
+def seed_axis(group_dir: Path) -> str | None:
+    """The seed axis a group's updates ran on (``vectorized.json`` of its run dirs; None for
+    groups trained before it was recorded)."""
+    axes = set()
+    for f in sorted(group_dir.glob(f"seed*/{AXIS_FILE}")):
+        axes.add(json.loads(f.read_text())["seed_axis"])
+    return ",".join(sorted(axes)) or None
+
+
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
                   steps: int | None, command: str) -> dict:
     """One env's entry: its settings, seeds, date and wall-clock, and per strategy the final
@@ -107,7 +116,7 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
             "final_returns": finals.tolist(), "final_env_steps": int(steps_s[-1]),
             "steps_to_reach_none_final": reach, "steps_fraction_to_none_final": frac,
             "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
-            "curve_std": std.tolist(),
+            "curve_std": std.tolist(), "seed_axis": seed_axis(root / env / s),
         }
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
             "wall_clock_s": round(wall_s, 1), "date": time.strftime("%Y-%m-%d"),

@@ -123,9 +123,9 @@ class JittedOffPolicyAgent:
 
         ``seed_axis``: ``vmap`` (``jax.vmap`` over the seeds: one batched program), ``map``
         (``lax.map``: the single-seed program in a loop inside the one XLA call; inactive
-        seeds skipped) or ``auto``: ``map`` on CPU, where XLA runs the vmapped update 1.3-2x
-        slower than the seeds one after another (batched dots; benchmarks/gh_vectorized.py),
-        ``vmap`` on GPU / TPU."""
+        seeds skipped) or ``auto``: ``map`` on CPU, ``vmap`` on GPU / TPU. Which is faster on
+        a CPU depends on the CPU (benchmarks/gh_vectorized.py): the vectorised hindsight
+        trainer times both instead (:mod:`taskrl.trainers.hindsight_vectorized`)."""
         import jax
         import jax.numpy as jnp
 

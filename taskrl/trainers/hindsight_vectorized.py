@@ -4,14 +4,18 @@
 parameters, optimiser states and JAX keys are stacked on a leading seed axis and every loop's
 ``updates_per_loop`` updates of all seeds are one XLA call
 (:meth:`~taskrl.agents.offpolicy.JittedOffPolicyAgent.group_functions`: ``jax.vmap`` of the
-agent's ``update_many`` on GPU / TPU; on CPU, where XLA runs that batched program slower than
-the seeds one after another, ``lax.map`` of the single-seed program inside the one call); the
-seeds' envs are stepped as a batch with one policy call per step for all seeds
+agent's ``update_many``, one batched program, or ``lax.map`` of the single-seed program inside
+the one call). Which is faster on a CPU depends on the CPU (measured: ``vmap`` 1.18x faster
+than the seeds one after another on an AMD EPYC, 0.60x on an Intel Xeon, ``lax.map`` 0.82x /
+0.79x), so ``seed_axis="auto"`` times both on the group's first update there and keeps the
+faster (GPU / TPU: ``vmap``); the choice is written to each run dir's ``vectorized.json`` and
+a resumed group uses it again, so its resume stays exact. The seeds' envs are stepped as a batch with one policy call per step for all seeds
 (:func:`taskrl.rollout.episodes.collect_episodes`); evaluation runs every seed's eval tasks in
 one lockstep batch. Replays, trajectory caches, relabelers and numpy RNGs stay one per seed
 (a :class:`~taskrl.trainers.hindsight.HindsightTrainer` each), and each seed draws from its
 own RNGs in the order a single run does, so a seed's metrics equal those of ``taskrl train``
-with that seed up to float rounding (the vmapped matmuls may round differently).
+with that seed up to float rounding (the vmapped matmuls may round differently; with
+``lax.map`` they are the single run's own program).
 
 Each seed writes an ordinary run directory through :class:`taskrl.run.Run` (same config,
 logs, checkpoints): ``taskrl report``, ``eval`` and ``resume`` work on each one alone, and
@@ -22,6 +26,8 @@ group exactly (each seed from its newest checkpoint; a seed that is ahead waits)
 from __future__ import annotations
 
 import dataclasses
+import json
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from taskrl.atomic import write_atomic
 from taskrl.config import GHConfig, RunConfig, apply_overrides
 from taskrl.errors import NonFiniteEnvError, TaskRLError
 from taskrl.rollout.episodes import collect_episodes, run_episodes
@@ -63,6 +70,44 @@ def _row(tree: Any, i: int) -> Any:
     return jax.tree_util.tree_map(lambda x: x[i], tree)
 
 
+AXIS_FILE = "vectorized.json"
+"""Per run dir: the seed axis its group's updates ran on (``{"seed_axis": "map" | "vmap",
+"timed_s": {...}}``), read back when the group resumes."""
+SEED_AXES = ("auto", "map", "vmap")
+TUNE_ROUNDS = 2
+"""Interleaved timed calls of each seed axis on the first update (after one compiling call)."""
+
+
+def _persisted_axis(runs: Sequence[Run]) -> str | None:
+    """The seed axis every run dir's :data:`AXIS_FILE` names, or None (missing, unreadable or
+    not the same in all)."""
+    found = set()
+    for run in runs:
+        try:
+            found.add(json.loads((run.run_dir / AXIS_FILE).read_text())["seed_axis"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+    return found.pop() if len(found) == 1 and found <= {"map", "vmap"} else None
+
+
+def time_seed_axes(update_fns: dict[str, Any], states: Any, batches: dict[str, np.ndarray],
+                   mask: np.ndarray, rounds: int = TUNE_ROUNDS) -> dict[str, float]:
+    """Median seconds of one group update per seed axis on the real inputs (results dropped:
+    the functions do not donate their inputs), after one compiling call each; calls
+    interleaved so the axes share the machine's load."""
+    import jax
+
+    for fn in update_fns.values():
+        jax.block_until_ready(fn(states, batches, mask))
+    times: dict[str, list[float]] = {k: [] for k in update_fns}
+    for _ in range(rounds):
+        for name, fn in update_fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(states, batches, mask))
+            times[name].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
 def _same_but_seed(a: RunConfig, b: RunConfig) -> bool:
     return dataclasses.replace(a, seed=0) == dataclasses.replace(b, seed=0)
 
@@ -90,7 +135,23 @@ class VectorizedHindsight:
             raise TaskRLError(f"seeds {seeds} repeat; give each seed once")
         self.n = len(self.runs)
         self.agents = [t.agent for t in self.trainers]
-        self._update, self._policy_out = self.agents[0].group_functions(seed_axis)
+        if seed_axis not in SEED_AXES:
+            raise TaskRLError(f"seed_axis must be one of {', '.join(SEED_AXES)}, got "
+                              f"{seed_axis!r}")
+        import jax
+
+        on_cpu = jax.default_backend() == "cpu"
+        # The policy's seed axis is fixed (one small call per env step); the updates' is tuned.
+        self._policy_out = self.agents[0].group_functions("map" if on_cpu else "vmap")[1]
+        if seed_axis == "auto":
+            seed_axis = _persisted_axis(self.runs) or ("auto" if on_cpu else "vmap")
+        self.seed_axis = seed_axis
+        """The updates' seed axis: ``map``, ``vmap``, or ``auto`` until the first update has
+        timed both (CPU)."""
+        self._update = None
+        if seed_axis != "auto":
+            self._update = self.agents[0].group_functions(seed_axis)[0]
+            self._record({})
         self.states = _stack([a.state for a in self.agents])
         self._synced = True
         self.failed: dict[int, str] = {}
@@ -167,6 +228,8 @@ class VectorizedHindsight:
                        for k, v in template.items()}
             mask = np.zeros(self.n, bool)
             mask[due] = True
+            if self._update is None:
+                self._tune(stacked, mask)
             self.states, out = self._update(self.states, stacked, mask)
             self._synced = False
             out = {k: np.asarray(v) for k, v in out.items()}
@@ -211,6 +274,26 @@ class VectorizedHindsight:
                 self.runs[i]._evaluate_and_log(writers[i], row)
             finally:
                 del trainer.evaluate
+
+    def _tune(self, batches: dict[str, np.ndarray], mask: np.ndarray,
+              timer: Any = None) -> None:
+        """Time both seed axes on the first update and keep the faster (module docstring);
+        write the choice to every run dir's :data:`AXIS_FILE`."""
+        fns = {axis: self.agents[0].group_functions(axis)[0] for axis in ("map", "vmap")}
+        timed = (timer or time_seed_axes)(fns, self.states, batches, mask)
+        self.seed_axis = min(timed, key=timed.get)
+        self._update = fns[self.seed_axis]
+        self._record(timed)
+        print(f"vectorised updates on {self.seed_axis} (one group update: "
+              + ", ".join(f"{k} {v:.3f} s" for k, v in timed.items()) + ")",
+              file=sys.stderr, flush=True)
+
+    def _record(self, timed: dict[str, float]) -> None:
+        """Write :attr:`seed_axis` (and the timings that chose it) to every run dir."""
+        record = json.dumps({"seed_axis": self.seed_axis,
+                             "timed_s": {k: round(v, 4) for k, v in timed.items()}})
+        for run in self.runs:
+            write_atomic(run.run_dir / AXIS_FILE, record + "\n")
 
     def train(self, progress: bool = False) -> list[Path]:
         """Train every seed to its ``total_steps``: per seed the rows, evaluations and
@@ -321,8 +404,8 @@ def run_vectorized(preset_or_config: str | RunConfig, seeds: Sequence[int], swee
     program; returns the run dirs, one per seed (default ``sweep_dir/seed<s>``). Dirs that
     already hold a run with this config are resumed (exactly), so calling it again after a
     kill continues the group; a dir holding another config is a one-line error.
-    ``seed_axis``: how the seeds' updates share the XLA call
-    (:meth:`~taskrl.agents.offpolicy.JittedOffPolicyAgent.group_functions`)."""
+    ``seed_axis``: how the seeds' updates share the XLA call (``map``, ``vmap``, or ``auto``:
+    the faster of the two on this machine, timed on the first update; module docstring)."""
     config = _resolve(preset_or_config, overrides)
     seeds = [int(s) for s in seeds]
     if len(set(seeds)) != len(seeds) or not seeds:

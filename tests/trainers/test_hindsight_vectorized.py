@@ -1,6 +1,8 @@
 """Seeds of the hindsight trainer vectorised in one program (issue 15 item 1): each seed equals
 its single run to float tolerance, the group resumes exactly, every seed's directory is an
-ordinary run directory, and bad groups are one-line errors."""
+ordinary run directory, the seed axis ``auto`` picks is kept for the group's resume, and bad
+groups are one-line errors. (The tests name the seed axis, except where ``auto`` is the point:
+``auto`` times both axes, so its choice can differ between two runs.)"""
 
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import yaml
 from taskrl.config import GHConfig
 from taskrl.errors import TaskRLError
 from taskrl.run import Run, read_metrics
+from taskrl.trainers import hindsight_vectorized as hv
 from taskrl.trainers.hindsight_vectorized import resume_vectorized, run_vectorized
 
 TINY = GHConfig(env="PointReacher", hidden=(16, 16), n_candidates=8, cache_size=4,
@@ -45,7 +48,7 @@ def assert_rows_close(a: list[dict], b: list[dict]) -> None:
 @pytest.fixture(scope="module")
 def group(tmp_path_factory) -> tuple[Path, list[Path]]:
     root = tmp_path_factory.mktemp("vec")
-    return root, run_vectorized(TINY, SEEDS, root / "sweep")
+    return root, run_vectorized(TINY, SEEDS, root / "sweep", seed_axis="map")
 
 
 @pytest.mark.parametrize("index", [0, 1])
@@ -81,15 +84,48 @@ def test_group_resume_is_exact(group, tmp_path) -> None:
     pair is resumed seed 0 is done and seed 3 goes on alone inside the two-seed program."""
     _, full = group
     part = run_vectorized(replace(TINY, total_steps=TINY.checkpoint_every), SEEDS,
-                          tmp_path / "part")
+                          tmp_path / "part", seed_axis="map")
     for d in part:
         (d / "config.yaml").write_text(yaml.safe_dump(
             replace(TINY, seed=int(d.name[4:])).to_dict(), sort_keys=False))
-    resume_vectorized(part[:1])
+    resume_vectorized(part[:1])  # seed_axis auto: the "map" in vectorized.json, not timed
     assert rows(part[0]) == rows(full[0])
     resume_vectorized(part)
     for a, b in zip(part, full, strict=True):
         assert rows(a) == rows(b)
+
+
+def test_auto_seed_axis_is_timed_once_and_kept_on_resume(tmp_path, monkeypatch) -> None:
+    """``auto`` on CPU: the first update times map and vmap (here a stub timer says vmap is
+    faster), the choice and timings land in every run dir, and a resumed group runs on the
+    recorded axis without timing again, to the same rows as the uninterrupted group."""
+    calls = []
+
+    def timer(fns, states, batches, mask):
+        calls.append(sorted(fns))
+        return {"map": 2.0, "vmap": 1.0}
+
+    monkeypatch.setattr(hv, "time_seed_axes", timer)
+    full = run_vectorized(TINY, SEEDS, tmp_path / "full")
+    assert calls == [["map", "vmap"]]
+    for d in full:
+        assert json.loads((d / hv.AXIS_FILE).read_text()) == {
+            "seed_axis": "vmap", "timed_s": {"map": 2.0, "vmap": 1.0}}
+    part = run_vectorized(replace(TINY, total_steps=TINY.checkpoint_every), SEEDS,
+                          tmp_path / "part")
+    for d in part:
+        (d / "config.yaml").write_text(yaml.safe_dump(
+            replace(TINY, seed=int(d.name[4:])).to_dict(), sort_keys=False))
+
+    def no_timing(*args):
+        raise AssertionError("a resumed group timed its seed axes again")
+
+    monkeypatch.setattr(hv, "time_seed_axes", no_timing)
+    resume_vectorized(part)
+    for a, b in zip(part, full, strict=True):
+        assert rows(a) == rows(b)
+    with pytest.raises(TaskRLError, match="seed_axis must be one of auto, map, vmap"):
+        resume_vectorized(part, seed_axis="pmap")
 
 
 def test_each_seed_dir_is_an_ordinary_run(group, tmp_path) -> None:
