@@ -139,10 +139,14 @@ class GRUGate(nn.Module):
         wy = nn.Dense(3 * d, use_bias=False, name="W_rzg")(y)
         ux = nn.Dense(2 * d, use_bias=False, name="U_rz")(x)
         b_g = self.param("b_g", nn.initializers.constant(self.gate_bias), (d,))
-        r = _sigmoid(wy[..., :d] + ux[..., :d])
-        z = _sigmoid(wy[..., d : 2 * d] + ux[..., d:] - b_g)
+        # jnp.split, not three slices: its gradient is one concatenate instead of three pads
+        # and two adds (≈ 5 % of a thesis-size learner update on XLA:CPU, same values).
+        w_r, w_z, w_g = jnp.split(wy, 3, axis=-1)
+        u_r, u_z = jnp.split(ux, 2, axis=-1)
+        r = _sigmoid(w_r + u_r)
+        z = _sigmoid(w_z + u_z - b_g)
         self.sow("intermediates", "z", z)  # read with mutable=["intermediates"]
-        h = jnp.tanh(wy[..., 2 * d :] + nn.Dense(d, use_bias=False, name="U_g")(r * x))
+        h = jnp.tanh(w_g + nn.Dense(d, use_bias=False, name="U_g")(r * x))
         return x + z * (h - x)
 
 
