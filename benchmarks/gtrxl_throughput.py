@@ -78,6 +78,9 @@ about 10 % are noise. CPU-s is process CPU time (both threads), the steadier num
 | chunked window attention (chunks of 8/16/32 queries vs M + C keys) | | | attention alone 1.0-1.4x slower than unchunked |
 | skew by gather (`take_along_axis`), by dot on zero-padded R, with optimisation barriers | | | attention alone 1.0-1.3x slower |
 | σ(x) as ½·tanh(x/2)+½ | | | ≈ 5-10 % on the attention-free part; kept |
+| gates: `jnp.split` of the fused products instead of three slices (session 7, AMD EPYC, 2 × 15-25 interleaved rounds beside a niced job) | | | paired median 0.95x the update time, identical loss; kept |
+| `jnp.split` of the fused K/V product (same runs) | | | paired median 1.00x; not kept |
+| `nn.scan` over the layers (6 layers, d 16, fwd + bwd) | | | compile 5.0 s -> 4.3 s, run time the same: not worth the new parameter layout |
 | `jax.checkpoint` per layer (dots_with_no_batch_dims / checkpoint_dots / nothing) | 1.01 / 0.99 / 1.09 | | vs 0.93 without, same process: not kept |
 | `default_matmul_precision` float32 / bfloat16 / tensorfloat32 | same | same | no effect on XLA:CPU (identical loss) |
 | XLA flags: onednn, xnnpack, vector width 512, fast-math, concurrency scheduler | | | within noise |
