@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import jax
@@ -43,3 +45,21 @@ def jit_init(fn: Any) -> Any:
     per agent), compiled at XLA optimisation level 0 (:data:`INIT_COMPILER_OPTIONS`): one
     compile for the whole initial state instead of one per eager operation."""
     return jax.jit(fn, compiler_options=INIT_COMPILER_OPTIONS)
+
+
+_SHARED: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+
+
+def shared_functions(agent: Any, key: Hashable,
+                     build: Callable[[Any], tuple[Any, ...]]) -> tuple[Any, ...]:
+    """The jitted functions of every agent of ``agent``'s class with settings ``key``:
+    ``build(template)`` on first use (e.g. ``lambda t: (jax.jit(t._update_impl), ...)``), the
+    cached tuple after, so a second agent in a process (a resumed run, a test's reference run)
+    neither traces nor compiles again. ``key`` must hold everything the functions read from
+    the agent (dims, hyperparameters, networks). Call it before ``agent.state`` is set:
+    ``template`` is a shallow copy of the agent at that point, so the cache keeps no agent's
+    parameters alive."""
+    full = (type(agent), key)
+    if full not in _SHARED:
+        _SHARED[full] = build(copy.copy(agent))
+    return _SHARED[full]

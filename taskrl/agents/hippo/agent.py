@@ -38,7 +38,7 @@ from taskrl.agents.hippo.networks import LatentBaseline, Manager, SkillPolicy, w
 from taskrl.agents.onpolicy import bootstrap_truncated_rewards, minibatch_epochs
 from taskrl.agents.ppo.losses import gae, normalize_advantages
 from taskrl.agents.ppo.networks import ValueNet
-from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, shared_functions, state_from_leaves, state_to_leaves
 from taskrl.distributions import gaussian_log_prob
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 
@@ -82,11 +82,12 @@ class HiPPOAgent:
         self.baseline = LatentBaseline(hp.baseline_hidden) if hp.latent_baseline else ValueNet(
             hp.baseline_hidden)
         self.opt = optax.adam(hp.lr)
-        self.state = jit_init(self._init_state)(seed)
-        self._act = jax.jit(self._act_impl)
-        self._values = jax.jit(self._values_impl)
-        self._update = jax.jit(self._update_impl)
-        self._update_frozen = jax.jit(lambda st, r: self._update_impl(st, r, freeze_skills=True))
+        init, self._act, self._values, self._update, self._update_frozen = shared_functions(
+            self, (obs_dim, robot_obs_dim, act_dim, hp), lambda t: (
+                jit_init(t._init_state), jax.jit(t._act_impl), jax.jit(t._values_impl),
+                jax.jit(t._update_impl),
+                jax.jit(lambda st, r: t._update_impl(st, r, freeze_skills=True))))
+        self.state = init(seed)
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> HiPPOState:

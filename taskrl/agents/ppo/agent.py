@@ -31,7 +31,7 @@ from taskrl.agents.ppo.losses import (
     value_loss,
 )
 from taskrl.agents.ppo.networks import GaussianPolicy, ValueNet
-from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, shared_functions, state_from_leaves, state_to_leaves
 from taskrl.distributions import gaussian_entropy, gaussian_log_prob, gaussian_log_prob_from_noise
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 
@@ -68,9 +68,10 @@ class PPOAgent:
         if hp.max_grad_norm is not None:
             opt = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), opt)
         self.opt = opt
-        self.state = jit_init(self._init_state)(seed)
-        self._forward = jax.jit(self._forward_impl)
-        self._update = jax.jit(self._update_impl)
+        init, self._forward, self._update = shared_functions(
+            self, (obs_dim, act_dim, hp), lambda t: (
+                jit_init(t._init_state), jax.jit(t._forward_impl), jax.jit(t._update_impl)))
+        self.state = init(seed)
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> PPOState:

@@ -11,14 +11,19 @@ The learner step (Algorithm 2, lines 7-9) on a batch of segments:
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
+from taskrl.agents.state import (
+    jit_init,
+    shared_functions,
+    state_from_leaves,
+    state_to_leaves,
+)
 from taskrl.agents.vmpo.hyperparams import VMPOHyperparams
 from taskrl.agents.vmpo.losses import (
     VMPOMultipliers,
@@ -73,28 +78,11 @@ class VMPOAgent:
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
         self.opt = make_optimizer(settings)
-        init, self._learn, self._step, self._value = self._shared_functions(
-            obs_dim, act_dim, net, settings)
+        init, self._learn, self._step, self._value = shared_functions(
+            self, (obs_dim, act_dim, net, settings), lambda t: (
+                jit_init(t._init), jax.jit(t._learn_impl), jax.jit(t._step_impl),
+                jax.jit(t._value_impl)))
         self.state = init(seed)
-
-    _SHARED: ClassVar[dict[tuple[Any, ...], tuple[Any, ...]]] = {}
-    """Jitted (init, learn, step, value) per (obs_dim, act_dim, network, settings): agents with
-    equal settings share them, so a second agent in a process (a resumed run, a test's
-    reference run) neither traces nor compiles again."""
-
-    @classmethod
-    def _shared_functions(cls, obs_dim: int, act_dim: int, net: VMPONetwork,
-                          settings: VMPOHyperparams) -> tuple[Any, ...]:
-        key = (obs_dim, act_dim, net, settings)
-        if key not in cls._SHARED:
-            # A stateless template holds what the *_impl methods read, so the cache keeps no
-            # agent's parameters alive.
-            template = cls.__new__(cls)
-            template.obs_dim, template.act_dim, template.net = obs_dim, act_dim, net
-            template.settings, template.opt = settings, make_optimizer(settings)
-            cls._SHARED[key] = (jit_init(template._init), jax.jit(template._learn_impl),
-                                jax.jit(template._step_impl), jax.jit(template._value_impl))
-        return cls._SHARED[key]
 
     def _init(self, seed: int) -> VMPOState:
         key = jax.random.PRNGKey(seed)
