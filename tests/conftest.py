@@ -24,8 +24,9 @@ CACHE_MAX_BYTES = 4 * 2**30
 EXTRA_WORKERS = 1
 """Workers beyond one per core for ``-n auto``: about a quarter of the suite's wall-clock is
 spent waiting (subprocess start-up, sweep drivers, Ray nodes, killed-and-resumed runs), and
-the extra worker fills it (2 cores: tests/sweeps + test_robustness + the ML10 trainer tests
-took 324 s with 2 workers, 299 s with 3, measured side by side)."""
+the extra worker fills it (2 cores, one run after the other beside the same niced job:
+tests/sweeps + test_robustness + the ML10 trainer tests 324 s with 2 workers, 299 s with 3; the
+whole suite 16:21 and 15:15 — on a machine whose speed drifts by about 10 % between runs)."""
 
 
 @pytest.hookimpl(optionalhook=True)
