@@ -40,6 +40,7 @@ import numpy as np
 from scipy import stats
 
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+from taskrl.run import read_metrics
 from taskrl.trainers.hindsight_vectorized import AXIS_FILE, run_vectorized
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -96,6 +97,19 @@ def seed_axis(group_dir: Path) -> str | None:
     return ",".join(sorted(axes)) or None
 
 
+def group_train_s(group_dir: Path) -> float:
+    """A vectorised group's training time from its kept rows (so it survives resumes): per
+    loop the group's collect + update time (in every seed's row; seed 0's counted) plus every
+    seed's own relabeling; evaluations and checkpoints not included."""
+    rows = {d.name: read_metrics(d) for d in sorted(group_dir.glob("seed*"))
+            if (d / "metrics.jsonl").is_file()}
+    if not rows:
+        return 0.0
+    first = rows[min(rows)]
+    shared = sum(r.get("time/collect_s", 0.0) + r.get("time/update_s", 0.0) for r in first)
+    return float(shared + sum(r.get("time/relabel_s", 0.0) for rs in rows.values() for r in rs))
+
+
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
                   steps: int | None, command: str) -> dict:
     """One env's entry: its settings, seeds, date and wall-clock, and per strategy the final
@@ -117,9 +131,11 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
             "steps_to_reach_none_final": reach, "steps_fraction_to_none_final": frac,
             "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
             "curve_std": std.tolist(), "seed_axis": seed_axis(root / env / s),
+            "group_train_s": round(group_train_s(root / env / s), 1),
         }
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
-            "wall_clock_s": round(wall_s, 1), "date": time.strftime("%Y-%m-%d"),
+            "wall_clock_s": round(wall_s, 1),
+            "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1), "date": time.strftime("%Y-%m-%d"),
             "command": command, "strategies": strategies}
 
 
@@ -154,6 +170,8 @@ def markdown(res: dict) -> str:
     for env, entry in res["envs"].items():
         wall = entry.get("wall_clock_s")
         wall = "?" if wall is None else f"{wall / 60:.1f} min"
+        if entry.get("train_s_all_groups") is not None:  # survives resumed invocations
+            wall += f" (this invocation; training time of all groups {entry['train_s_all_groups'] / 60:.1f} min)"
         settings = " ".join(entry.get("settings") or [])
         lines.append(f"{env}: {entry.get('seeds')} seeds, `{settings}`, {entry.get('date')}, "
                      f"wall-clock {wall}, command `{entry.get('command')}`.")
