@@ -9,7 +9,8 @@ the one call). Which is faster on a CPU depends on the CPU (measured: ``vmap`` 1
 than the seeds one after another on an AMD EPYC, 0.60x on an Intel Xeon, ``lax.map`` 0.82x /
 0.79x), so ``seed_axis="auto"`` times both on the group's first update there and keeps the
 faster (GPU / TPU: ``vmap``); the choice is written to each run dir's ``vectorized.json`` and
-a resumed group uses it again, so its resume stays exact. The seeds' envs are stepped as a batch with one policy call per step for all seeds
+a resumed group uses it again, so its resume stays exact. The seeds' envs are stepped as a
+batch with one policy call per step for all seeds
 (:func:`taskrl.rollout.episodes.collect_episodes`); evaluation runs every seed's eval tasks in
 one lockstep batch. Replays, trajectory caches, relabelers and numpy RNGs stay one per seed
 (a :class:`~taskrl.trainers.hindsight.HindsightTrainer` each), and each seed draws from its
@@ -142,7 +143,7 @@ class VectorizedHindsight:
 
         on_cpu = jax.default_backend() == "cpu"
         # The policy's seed axis is fixed (one small call per env step); the updates' is tuned.
-        self._policy_out = self.agents[0].group_functions("map" if on_cpu else "vmap")[1]
+        self._policy_out = self.agents[0].group_functions("auto")[1]
         if seed_axis == "auto":
             seed_axis = _persisted_axis(self.runs) or ("auto" if on_cpu else "vmap")
         self.seed_axis = seed_axis
@@ -275,12 +276,11 @@ class VectorizedHindsight:
             finally:
                 del trainer.evaluate
 
-    def _tune(self, batches: dict[str, np.ndarray], mask: np.ndarray,
-              timer: Any = None) -> None:
+    def _tune(self, batches: dict[str, np.ndarray], mask: np.ndarray) -> None:
         """Time both seed axes on the first update and keep the faster (module docstring);
         write the choice to every run dir's :data:`AXIS_FILE`."""
         fns = {axis: self.agents[0].group_functions(axis)[0] for axis in ("map", "vmap")}
-        timed = (timer or time_seed_axes)(fns, self.states, batches, mask)
+        timed = time_seed_axes(fns, self.states, batches, mask)
         self.seed_axis = min(timed, key=timed.get)
         self._update = fns[self.seed_axis]
         self._record(timed)
