@@ -9,7 +9,7 @@ Any agent that implements :class:`OffPolicyAgent` and registers in
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -70,35 +70,29 @@ class OffPolicyAgent(Protocol):
 class JittedOffPolicyAgent:
     """What SAC and TD3 share: the state as a flat list of arrays, ``update`` as a one-batch
     ``update_many``, and jitted functions compiled once per shapes and settings for every
-    instance (:meth:`_shared_jit`). Subclasses set ``state`` and ``_update_many``."""
+    instance (:func:`~taskrl.agents.state.shared_functions`, as PPO, HiPPO and V-MPO do).
+    Subclasses call :meth:`_setup` with their settings key."""
 
     state: Any
     _update_many: Any
     _policy_out: Any
     """Jitted ``(actor params, obs, task) -> policy outputs``; :meth:`act_from` makes actions."""
-    _update_many_impl: Any
+    _value: Any
     _jit_key: tuple[Any, ...]
-    _COMPILED: ClassVar[dict[tuple[Any, ...], tuple[Any, ...]]] = {}
 
-    def _shared_jit(self, key: tuple[Any, ...], *fns: Any) -> tuple[Any, ...]:
-        """``jax.jit`` of ``fns``, shared by every agent of this class with the same ``key``."""
+    def _setup(self, key: tuple[Any, ...], seed: int) -> None:
+        """Share (or build) the jitted initialiser, ``update_many``, policy network and
+        V(s, z) of every agent of this class with settings ``key`` (everything the functions
+        read from the agent), then initialise ``state`` from ``seed``."""
         import jax
 
-        full = (type(self).__name__, *key)
-        self._jit_key = full
-        if full not in JittedOffPolicyAgent._COMPILED:
-            JittedOffPolicyAgent._COMPILED[full] = tuple(jax.jit(f) for f in fns)
-        return JittedOffPolicyAgent._COMPILED[full]
+        from taskrl.agents.state import jit_init, shared_functions
 
-    def _shared_init(self, key: tuple[Any, ...], init_state: Any) -> Any:
-        """:func:`~taskrl.agents.state.jit_init` of ``init_state(seed) -> state``, shared like
-        :meth:`_shared_jit` (one compile per shapes and settings, not per instance)."""
-        from taskrl.agents.state import jit_init
-
-        full = (type(self).__name__, *key, "init")
-        if full not in JittedOffPolicyAgent._COMPILED:
-            JittedOffPolicyAgent._COMPILED[full] = (jit_init(init_state),)
-        return JittedOffPolicyAgent._COMPILED[full][0]
+        self._jit_key = key
+        init, self._update_many, self._policy_out, self._value = shared_functions(
+            self, key, lambda t: (jit_init(t._init_state), jax.jit(t._update_many_impl),
+                                  jax.jit(t.policy.apply), jax.jit(t._value_impl)))
+        self.state = init(seed)
 
     def act(self, obs: np.ndarray, task: np.ndarray, rng: np.random.Generator | None = None,
             deterministic: bool = False) -> np.ndarray:
@@ -129,13 +123,15 @@ class JittedOffPolicyAgent:
         import jax
         import jax.numpy as jnp
 
+        from taskrl.agents.state import shared_functions
+
         if seed_axis == "auto":
             seed_axis = "map" if jax.default_backend() == "cpu" else "vmap"
         if seed_axis not in ("vmap", "map"):
             raise ValueError(f"seed_axis must be auto, vmap or map, got {seed_axis!r}")
-        key = (*self._jit_key, "group", seed_axis)
-        if key not in JittedOffPolicyAgent._COMPILED:
-            impl, policy_apply = self._update_many_impl, self._policy_apply
+
+        def build(template: Any) -> tuple[Any, Any]:
+            impl, policy_apply = template._update_many_impl, template.policy.apply
 
             def keep(flag: jax.Array, n: Any, o: Any) -> Any:
                 return jax.tree_util.tree_map(
@@ -163,14 +159,10 @@ class JittedOffPolicyAgent:
                 return jax.lax.map(lambda a: policy_apply(*a), (actors, obs, task))
 
             if seed_axis == "vmap":
-                fns = (jax.jit(update_vmap), jax.jit(jax.vmap(policy_apply)))
-            else:
-                fns = (jax.jit(update_map), jax.jit(policy_map))
-            JittedOffPolicyAgent._COMPILED[key] = fns
-        return JittedOffPolicyAgent._COMPILED[key]  # type: ignore[return-value]
+                return jax.jit(update_vmap), jax.jit(jax.vmap(policy_apply))
+            return jax.jit(update_map), jax.jit(policy_map)
 
-    def _policy_apply(self, actor: Any, obs: Any, task: Any) -> Any:
-        return self.policy.apply(actor, obs, task)  # type: ignore[attr-defined]
+        return shared_functions(self, (*self._jit_key, "group", seed_axis), build)  # type: ignore[return-value]
 
     def state_leaves(self) -> list[np.ndarray]:
         """The agent state as a flat list of arrays (for checkpoints; no pickle)."""

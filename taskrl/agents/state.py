@@ -54,12 +54,14 @@ def shared_functions(agent: Any, key: Hashable,
                      build: Callable[[Any], tuple[Any, ...]]) -> tuple[Any, ...]:
     """The jitted functions of every agent of ``agent``'s class with settings ``key``:
     ``build(template)`` on first use (e.g. ``lambda t: (jax.jit(t._update_impl), ...)``), the
-    cached tuple after, so a second agent in a process (a resumed run, a test's reference run)
-    neither traces nor compiles again. ``key`` must hold everything the functions read from
-    the agent (dims, hyperparameters, networks). Call it before ``agent.state`` is set:
-    ``template`` is a shallow copy of the agent at that point, so the cache keeps no agent's
-    parameters alive."""
+    cached tuple after, so a second agent in a process (a resumed run, a test's reference run,
+    another seed of a vectorised group) neither traces nor compiles again. ``key`` must hold
+    everything the functions read from the agent (dims, hyperparameters, networks).
+    ``template`` is a shallow copy of the agent without its ``state`` attribute, so the cache
+    keeps no agent's parameters alive (the functions take the state as an argument)."""
     full = (type(agent), key)
     if full not in _SHARED:
-        _SHARED[full] = build(copy.copy(agent))
+        template = copy.copy(agent)
+        vars(template).pop("state", None)
+        _SHARED[full] = build(template)
     return _SHARED[full]

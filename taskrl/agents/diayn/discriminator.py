@@ -8,8 +8,8 @@ With a uniform skill prior p(z) = 1/n the pseudo-reward of a transition into s' 
 visited (s', z) pairs). q is an MLP (ReLU) on features of s' — the robot-only observation or
 the ground-truth position (:class:`taskrl.config.DIAYNConfig`'s ``disc_input``) — standardised by
 a running normaliser kept in the discriminator's state (checkpointed with it). Everything is
-jitted once per shapes; randomness comes from the state's PRNG key, so training is
-reproducible and resumable.
+jitted once per shapes and settings for every instance (``shared_functions``); randomness comes
+from the state's PRNG key, so training is reproducible and resumable.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, shared_functions, state_from_leaves, state_to_leaves
 from taskrl.nets.mlp import MLP
 from taskrl.nets.normalizer import ObsNormState, apply_obs_norm, init_obs_norm, update_obs_norm
 
@@ -42,15 +42,17 @@ class Discriminator:
         self.feat_dim, self.n_skills, self.clip = feat_dim, n_skills, clip
         self.net = MLP(tuple(hidden), n_skills)
         self.opt = optax.adam(lr)
-        def init_state(seed: jax.Array) -> DiscriminatorState:
-            key, k_init = jax.random.split(jax.random.PRNGKey(seed))
-            params = self.net.init(k_init, jnp.zeros((1, feat_dim)))
-            return DiscriminatorState(params, self.opt.init(params), init_obs_norm(feat_dim),
-                                      key)
+        init, self._reward, self._update = shared_functions(
+            self, (feat_dim, n_skills, tuple(hidden), lr, clip), lambda t: (
+                jit_init(t._init_state), jax.jit(t._reward_impl),
+                jax.jit(t._update_impl, static_argnums=(3, 4))))
+        self.state = init(seed)
 
-        self.state = jit_init(init_state)(seed)
-        self._reward = jax.jit(self._reward_impl)
-        self._update = jax.jit(self._update_impl, static_argnums=(3, 4))
+    def _init_state(self, seed: jax.Array) -> DiscriminatorState:
+        key, k_init = jax.random.split(jax.random.PRNGKey(seed))
+        params = self.net.init(k_init, jnp.zeros((1, self.feat_dim)))
+        return DiscriminatorState(params, self.opt.init(params), init_obs_norm(self.feat_dim),
+                                  key)
 
     # ---- state ------------------------------------------------------------------------
     def state_leaves(self) -> list[np.ndarray]:

@@ -35,7 +35,7 @@ import optax
 
 from taskrl.agents.onpolicy import minibatch_epochs
 from taskrl.agents.option_critic.hyperparams import OptionCriticHyperparams
-from taskrl.agents.state import jit_init, state_from_leaves, state_to_leaves
+from taskrl.agents.state import jit_init, shared_functions, state_from_leaves, state_to_leaves
 from taskrl.distributions import gaussian_entropy, gaussian_log_prob
 from taskrl.nets.mlp import MLP
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
@@ -84,14 +84,15 @@ class OptionCriticAgent:
         self.obs_dim, self.act_dim, self.hp = obs_dim, act_dim, hp
         self.nets = OptionNets(hp.n_options, act_dim, tuple(hp.hidden), hp.init_log_std)
         self.opt = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), optax.adam(hp.lr))
-        def init_state(seed: jax.Array) -> OCState:
-            key, k_init = jax.random.split(jax.random.PRNGKey(seed))
-            params = self.nets.init(k_init, jnp.zeros((1, obs_dim)))
-            return OCState(params, self.opt.init(params), init_obs_norm(obs_dim), key)
+        init, self._act, self._update = shared_functions(
+            self, (obs_dim, act_dim, hp), lambda t: (
+                jit_init(t._init_state), jax.jit(t._act_impl), jax.jit(t._update_impl)))
+        self.state = init(seed)
 
-        self.state = jit_init(init_state)(seed)
-        self._act = jax.jit(self._act_impl)
-        self._update = jax.jit(self._update_impl)
+    def _init_state(self, seed: jax.Array) -> OCState:
+        key, k_init = jax.random.split(jax.random.PRNGKey(seed))
+        params = self.nets.init(k_init, jnp.zeros((1, self.obs_dim)))
+        return OCState(params, self.opt.init(params), init_obs_norm(self.obs_dim), key)
 
     # ---- state ------------------------------------------------------------------------
     def state_leaves(self) -> list[np.ndarray]:

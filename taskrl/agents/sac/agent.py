@@ -42,11 +42,7 @@ class SACAgent(JittedOffPolicyAgent):
         self.policy = Policy(hp.hidden, act_dim, hp.rlkit_init, dtype)
         self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
-        self.state = self._shared_init((obs_dim, act_dim, task_dim, hp), self._init_state)(seed)
-        self._update_many, self._dist, self._value = self._shared_jit(
-            (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
-            self._value_impl)
-        self._policy_out = self._dist
+        self._setup((obs_dim, act_dim, task_dim, hp), seed)
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> SACState:
@@ -70,7 +66,7 @@ class SACAgent(JittedOffPolicyAgent):
         deterministic: bool = False,
     ) -> np.ndarray:
         """a ~ π(·|s, z), or tanh(mean) when ``deterministic``. ``obs: (B, obs_dim)`` or 1-D."""
-        return self.act_from(self._dist(self.state.actor, obs, task), rng, deterministic)
+        return self.act_from(self._policy_out(self.state.actor, obs, task), rng, deterministic)
 
     def act_from(self, outputs: Any, rng: np.random.Generator | None = None,
                  deterministic: bool = False) -> np.ndarray:

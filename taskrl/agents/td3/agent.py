@@ -43,11 +43,7 @@ class TD3Agent(JittedOffPolicyAgent):
         self.policy = DeterministicPolicy(hp.hidden, act_dim, hp.rlkit_init, dtype)
         self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
-        self.state = self._shared_init((obs_dim, act_dim, task_dim, hp), self._init_state)(seed)
-        self._update_many, self._act, self._value = self._shared_jit(
-            (obs_dim, act_dim, task_dim, hp), self._update_many_impl, self.policy.apply,
-            self._value_impl)
-        self._policy_out = self._act
+        self._setup((obs_dim, act_dim, task_dim, hp), seed)
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> TD3State:
@@ -63,7 +59,7 @@ class TD3Agent(JittedOffPolicyAgent):
     def act(self, obs: np.ndarray, task: np.ndarray, rng: np.random.Generator | None = None,
             deterministic: bool = False) -> np.ndarray:
         """clip(μ(s, z) + N(0, σ_explore²), −1, 1), or μ(s, z) when ``deterministic``."""
-        return self.act_from(self._act(self.state.actor, obs, task), rng, deterministic)
+        return self.act_from(self._policy_out(self.state.actor, obs, task), rng, deterministic)
 
     def act_from(self, outputs: Any, rng: np.random.Generator | None = None,
                  deterministic: bool = False) -> np.ndarray:
