@@ -1,5 +1,5 @@
 """``taskrl`` command line: list, train, resume, eval, sweep, report, transfer, skills, check,
-fidelity."""
+fidelity, value-error."""
 
 from __future__ import annotations
 
@@ -77,8 +77,9 @@ def _cmd_resume(args: argparse.Namespace) -> int:
 
 
 RESULTS_DIR = Path("taskrl-results")
-"""Where the read-only commands (eval, report, transfer, skills, fidelity) write by default:
-under the current directory, never inside a run directory (``--out`` chooses another place)."""
+"""Where the read-only commands (eval, report, transfer, skills, fidelity, value-error) write
+by default: under the current directory, never inside a run directory (``--out`` chooses
+another place)."""
 
 
 def _default_out(run_dir: str | Path) -> Path:
@@ -195,6 +196,23 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_value_error(args: argparse.Namespace) -> int:
+    """``taskrl value-error RUN_DIR``: the critic's error V̂ − V_MC on the tasks each
+    relabeler chooses (:mod:`taskrl.analysis.value_error`); writes
+    ``taskrl-results/<run>/value_error.{json,md}`` (or ``--out``), never into the run dir."""
+    from taskrl.analysis.fidelity import DEFAULT_SEED
+    from taskrl.analysis.value_error import write_value_error
+
+    strategies = tuple(s for s in args.strategies.split(",") if s)
+    result = write_value_error(args.run_dir, args.out or _default_out(args.run_dir),
+                               n_tasks=args.tasks, k=args.candidates, n_rollouts=args.rollouts,
+                               strategies=strategies,
+                               seed=DEFAULT_SEED if args.seed is None else args.seed)
+    print(result.markdown, end="")
+    print(f"table: {result.md_path}\ndata:  {result.json_path}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (``taskrl: error: ...``), exit status 2."""
 
@@ -287,6 +305,19 @@ def build_parser() -> argparse.ArgumentParser:
     fi.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
     fi.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
     fi.set_defaults(fn=_cmd_fidelity)
+
+    ve = sub.add_parser("value-error", help="the critic's error on the tasks each relabeler "
+                        "chooses (V(s0, z) vs Monte-Carlo returns) in a hindsight run")
+    ve.add_argument("run_dir")
+    ve.add_argument("--tasks", type=int, default=200, help="rollouts relabeled (default 200)")
+    ve.add_argument("--candidates", type=int, default=100, help="K (default 100)")
+    ve.add_argument("--rollouts", type=int, default=16,
+                    help="Monte-Carlo episodes per chosen task (default 16)")
+    ve.add_argument("--strategies", default="advantage,random",
+                    help="comma-separated relabelers (default advantage,random)")
+    ve.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
+    ve.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
+    ve.set_defaults(fn=_cmd_value_error)
     return p
 
 

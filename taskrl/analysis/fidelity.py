@@ -150,6 +150,47 @@ def check_arguments(strategies: Sequence[str], k: int, n_cache: int) -> None:
                           f"got K={k}, N={n_cache}")
 
 
+def choose_tasks(
+    family: Any, trajectories: Sequence[Trajectory], gamma: float, strategies: Sequence[str],
+    value_fn: ValueFn | None, k: int, n_cache: int, seed: int,
+    nearest: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, list[dict[str, float]]]]:
+    """The task each strategy picks (m = 1) for each trajectory after the first ``n_cache``
+    (which only fill AIR's cache; each later one enters it after being relabeled), from the
+    same K random candidates for every strategy (:func:`candidate_rng`; the own z is not
+    among them). Returns ``{strategy: (n, task_dim)}`` and each strategy's per-trajectory
+    diagnostics; with ``nearest`` (a term-weight function, :func:`reward_terms`) also the row
+    :data:`NEAREST`, the candidate closest to z in that space."""
+    from taskrl.relabel import make_relabeler
+
+    relabelers = {s: make_relabeler(s, k=k, m=1) for s in strategies}
+    horizon = max(len(t) for t in trajectories)
+    obs_dim, act_dim = trajectories[0].obs.shape[-1], trajectories[0].actions.shape[-1]
+    cache = TrajectoryCache(max(n_cache, 1), horizon, obs_dim, act_dim)
+    for traj in trajectories[:n_cache]:
+        cache.add(traj)
+    rows: dict[str, list[np.ndarray]] = {s: [] for s in strategies}
+    if nearest is not None:
+        rows[NEAREST] = []
+    diags: dict[str, list[dict[str, float]]] = {s: [] for s in strategies}
+    for j, traj in enumerate(trajectories[n_cache:]):
+        def ctx(j: int = j) -> RelabelContext:
+            return RelabelContext(family=family, gamma=gamma, rng=candidate_rng(seed, j),
+                                  cache=cache if n_cache > 0 else None, value_fn=value_fn,
+                                  own_candidate=False)
+
+        for s, relabeler in relabelers.items():
+            rows[s].append(np.asarray(relabeler.select([traj], ctx())[0][0], np.float32))
+            diags[s].append(relabeler.diagnostics())
+        if nearest is not None:
+            cands = candidate_tasks(traj, ctx(), k)  # the same K every strategy saw
+            dist = np.linalg.norm(nearest(cands) - nearest(traj.z[None]), axis=-1)
+            rows[NEAREST].append(cands[int(np.argmin(dist))])
+        if n_cache > 0:
+            cache.add(traj)
+    return {s: np.stack(r) for s, r in rows.items()}, diags
+
+
 def relabel_fidelity(
     family: Any, trajectories: Sequence[Trajectory], gamma: float,
     strategies: Sequence[str] = DEFAULT_STRATEGIES, value_fn: ValueFn | None = None,
@@ -164,45 +205,22 @@ def relabel_fidelity(
     "z": {...per coordinate...}, "diagnostics"}}}`` (arrays as lists), with the row
     :data:`NEAREST` (the candidate nearest to z in term space) last.
     """
-    from taskrl.relabel import make_relabeler
-
     check_arguments(strategies, k, n_cache)
     if len(trajectories) <= n_cache:
         raise TaskRLError(f"{len(trajectories)} trajectories leave none to measure after the "
                           f"{n_cache} that fill the cache; roll out more tasks")
     if value_fn is None and "advantage" in strategies:
         raise TaskRLError("advantage relabeling needs the agent's value function V(s, z)")
-    relabelers = {s: make_relabeler(s, k=k, m=1) for s in strategies}
     names, term_fn = reward_terms(family)
-    horizon = max(len(t) for t in trajectories)
-    obs_dim, act_dim = trajectories[0].obs.shape[-1], trajectories[0].actions.shape[-1]
-    cache = TrajectoryCache(max(n_cache, 1), horizon, obs_dim, act_dim)
-    for traj in trajectories[:n_cache]:
-        cache.add(traj)
+    chosen, diags = choose_tasks(family, trajectories, gamma, strategies, value_fn, k, n_cache,
+                                 seed, nearest=term_fn)
     measured = trajectories[n_cache:]
-    chosen: dict[str, list[np.ndarray]] = {s: [] for s in (*strategies, NEAREST)}
-    diags: dict[str, list[dict[str, float]]] = {s: [] for s in strategies}
-    for j, traj in enumerate(measured):
-        def ctx(j: int = j) -> RelabelContext:
-            return RelabelContext(family=family, gamma=gamma,
-                                  rng=candidate_rng(seed, j),
-                                  cache=cache if n_cache > 0 else None, value_fn=value_fn,
-                                  own_candidate=False)
-
-        for s, relabeler in relabelers.items():
-            chosen[s].append(np.asarray(relabeler.select([traj], ctx())[0][0], np.float32))
-            diags[s].append(relabeler.diagnostics())
-        cands = candidate_tasks(traj, ctx(), k)  # the same K every strategy saw
-        dist = np.linalg.norm(term_fn(cands) - term_fn(traj.z[None]), axis=-1)
-        chosen[NEAREST].append(cands[int(np.argmin(dist))])
-        if n_cache > 0:
-            cache.add(traj)
     gen_z = np.stack([t.z for t in measured]).astype(np.float64)
     gen_terms = term_fn(gen_z)
     zn = [f"z{i}" for i in range(gen_z.shape[1])]
     out_strats = {}
     for s, rows in chosen.items():
-        cz = np.stack(rows).astype(np.float64)
+        cz = rows.astype(np.float64)
         ct = term_fn(cz)
         entry = {"chosen_z": cz.tolist(), "chosen_terms": ct.tolist(),
                  "terms": _scores(gen_terms, ct, names), "z": _scores(gen_z, cz, zn)}
@@ -360,6 +378,6 @@ def write_fidelity(run_dir: Path | str, out: Path | str, n_tasks: int = 1000, k:
 
 
 __all__ = ["DEFAULT_SEED", "DEFAULT_STRATEGIES", "NEAREST", "FidelityOutput", "candidate_rng",
-           "check_arguments",
+           "check_arguments", "choose_tasks",
            "fidelity_markdown", "fidelity_of_run", "fidelity_png", "relabel_fidelity",
            "reward_terms", "rollout_tasks", "write_fidelity"]

@@ -4,13 +4,12 @@ strategy's choice is known in closed form, then the command on a trained run (fi
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
+from tradeoff import GAMMA, H, Tradeoff, exact_value, scripted_policy, tree
 
 from taskrl.analysis.fidelity import (
     NEAREST,
@@ -22,67 +21,9 @@ from taskrl.analysis.fidelity import (
     rollout_tasks,
 )
 from taskrl.cli import main
-from taskrl.config import GHConfig
 from taskrl.errors import TaskRLError
 from taskrl.relabel import RelabelContext
 from taskrl.relabel.base import candidate_tasks
-from taskrl.run import Run
-from taskrl.tasks.base import TaskFamily
-
-H, GAMMA = 5, 0.9
-LO, HI = 0.5, 1.45
-
-
-class Tradeoff(TaskFamily):
-    """z = θ ∈ [0.5, 1.45]; r = cos θ · a − sin θ · a² (progress vs energy, weights on the
-    unit circle as PointReacher's are on the sphere). Linear: features (a, −a²), weights
-    (cos θ, sin θ). The optimal action is a* = cot θ / 2 ∈ (0, 1) at every step, so a
-    trajectory of the scripted policy identifies its θ exactly."""
-
-    task_dim = 1
-    horizon = H
-    FEATURES = ("progress", "energy")
-
-    def __init__(self) -> None:
-        self.observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        super().__init__()
-
-    def sample_tasks(self, rng, n):
-        return rng.uniform(LO, HI, (n, 1)).astype(np.float32)
-
-    @staticmethod
-    def reward_features(obs, action, next_obs, xp=np):
-        a = action[..., 0]
-        return xp.stack([a, -a * a], axis=-1)
-
-    @staticmethod
-    def reward_weights(z, xp=np):
-        return xp.stack([xp.cos(z[..., 0]), xp.sin(z[..., 0])], axis=-1)
-
-    @staticmethod
-    def reward(obs, action, next_obs, z, xp=np):
-        return xp.sum(Tradeoff.reward_features(obs, action, next_obs, xp)
-                      * Tradeoff.reward_weights(z, xp), axis=-1)
-
-    def _reset_state(self):
-        return np.zeros(1, np.float32)
-
-    def _step_state(self, action):
-        return np.array([self._t / H], np.float32)
-
-
-def scripted_policy(obs, z):
-    return (0.5 / np.tan(z[:, :1].astype(np.float64))).astype(np.float32)  # a* = cot θ / 2
-
-
-def exact_value(s, z):
-    """V*(s, v) = Σ_{k < H − t} γ^k · cos²θ / (4 sin θ), t = H · s[0] (the optimal return)."""
-    remaining = np.rint(H * (1.0 - s[:, 0])).astype(int)
-    disc = np.array([sum(GAMMA**k for k in range(n)) for n in remaining])
-    th = z[:, 0].astype(np.float64)
-    return disc * np.cos(th) ** 2 / (4 * np.sin(th))
-
 
 S = sum(GAMMA**k for k in range(H))
 N_TASKS, N_CACHE, K, SEED = 200, 10, 60, 5
@@ -197,26 +138,10 @@ def test_bad_inputs_are_one_line_errors(result):
 
 
 # ---------------------------------------------------------------------------------------
-# the command on a trained run
+# the command on a trained run (the gh_run fixture: tests/analysis/conftest.py)
 # ---------------------------------------------------------------------------------------
-def _tree(path):
-    return {str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(path.rglob("*")) if p.is_file()}
-
-
-@pytest.fixture(scope="module")
-def gh_run(tmp_path_factory):
-    cfg = GHConfig(preset="fidelity-test", env="PointReacher", relabeler="air", hidden=(16,),
-                   batch_size=16, updates_per_loop=2, warmup_steps=40, total_steps=80,
-                   eval_every=80, checkpoint_every=80, cache_size=4, n_candidates=8,
-                   replay_size=500).validate()
-    run_dir = tmp_path_factory.mktemp("fidelity") / "gh"
-    Run.create(cfg, run_dir).train(progress=False)
-    return run_dir
-
-
 def test_cli_writes_results_outside_the_run_dir(gh_run, tmp_path, monkeypatch, capsys):
-    before = _tree(gh_run)
+    before = tree(gh_run)
     monkeypatch.chdir(tmp_path)
     assert main(["fidelity", str(gh_run), "--tasks", "12", "--candidates", "9", "--cache",
                  "3"]) == 0
@@ -227,7 +152,7 @@ def test_cli_writes_results_outside_the_run_dir(gh_run, tmp_path, monkeypatch, c
     assert set(data["strategies"]) == {"air", "advantage", "max_reward", "random", NEAREST}
     assert (out / "fidelity.png").is_file() and (out / "fidelity.md").is_file()
     assert "Relabeling fidelity" in capsys.readouterr().out
-    assert _tree(gh_run) == before  # read-only
+    assert tree(gh_run) == before  # read-only
 
 
 def test_cli_errors(gh_run, tmp_path, capsys):
