@@ -13,7 +13,12 @@
    Both paths are compiled by an untimed one-loop warm-up run first (a long run pays the
    compile once), and the timed training is interleaved in ``--segments`` pieces (the group
    resumed to the next step, then each sequential run), so a change of the machine's load
-   hits both paths alike.
+   hits both paths alike. The warm-up group also times the seed axes (``seed_axis="auto"``,
+   once per group like the compile: ``2 (1 + TUNE_ROUNDS)`` group updates); the timed group
+   uses the axis it chose, and the JSON gives the choice and its timings.
+   The final returns of the two paths agree exactly on ``lax.map``; on ``jax.vmap`` the
+   batched matrix products round differently, and over a few thousand updates at lr 3e-3 the
+   runs drift apart (tests/trainers check both axes against single runs on short runs).
 2. ``updates``: ``--updates`` updates of the preset's SAC for N seeds: N sequential calls vs one
    call with the seeds on ``lax.map`` / ``jax.vmap``, with ``bf16_matmul`` off and on (same
    states, same batches): time, and the relative difference of the resulting Q-values.
@@ -25,6 +30,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -42,7 +48,7 @@ from _results import Recorder, md_table
 from taskrl.config import GHConfig, apply_overrides
 from taskrl.presets import get_preset
 from taskrl.run import Run, read_metrics
-from taskrl.trainers.hindsight_vectorized import resume_vectorized, run_vectorized
+from taskrl.trainers.hindsight_vectorized import AXIS_FILE, resume_vectorized, run_vectorized
 
 PRESET = "gh-pointreacher-air"
 QUICK = ["hidden=32,32", "updates_per_loop=5", "cache_size=20", "eval_tasks=50"]
@@ -72,8 +78,9 @@ def speedup(config: GHConfig, seeds: list[int], root: Path, segments: int) -> di
     # (what a long run pays once), so the timed runs compare the training itself.
     short = replace(config, total_steps=config.warmup_steps + config.steps_per_loop)
     t0 = time.perf_counter()
-    run_vectorized(short, seeds, root / "warmup-vectorized")
+    warm_dirs = run_vectorized(short, seeds, root / "warmup-vectorized")
     warm_vec = time.perf_counter() - t0
+    tuned = json.loads((warm_dirs[0] / AXIS_FILE).read_text())
     t0 = time.perf_counter()
     Run.create(replace(short, seed=seeds[0]), root / "warmup-single").train(progress=False)
     warm_single = time.perf_counter() - t0
@@ -87,7 +94,7 @@ def speedup(config: GHConfig, seeds: list[int], root: Path, segments: int) -> di
         cfg = replace(config, total_steps=end)
         t0 = time.perf_counter()
         if k == 0:
-            run_vectorized(cfg, seeds, root / "vectorized")
+            run_vectorized(cfg, seeds, root / "vectorized", seed_axis=tuned["seed_axis"])
         else:
             for s, d in zip(seeds, vec_dirs, strict=True):
                 _set_total_steps(d, replace(cfg, seed=s))
@@ -120,6 +127,7 @@ def speedup(config: GHConfig, seeds: list[int], root: Path, segments: int) -> di
         "vectorized_wall_s": round(vec_s, 1), "sequential_wall_s": round(seq_s, 1),
         "pieces": pieces,
         "warmup_wall_s": {"vectorized": round(warm_vec, 1), "single": round(warm_single, 1)},
+        "seed_axis": tuned["seed_axis"], "seed_axis_timed_s": tuned["timed_s"],
         "vectorized_loop_s": round(vec_loop, 3), "sequential_loop_s_sum": round(seq_loop, 3),
         "final_eval_return_vectorized": fin_vec, "final_eval_return_sequential": fin_seq,
         "final_eval_return_max_abs_diff": float(np.max(np.abs(np.subtract(fin_vec, fin_seq)))),
@@ -221,7 +229,10 @@ def main() -> None:
         (f"{len(seeds)} seeds of `{PRESET}` ({' '.join(overrides)}), vectorised in one "
          f"program vs {len(seeds)} sequential runs, side by side in one process (both paths "
          "compiled by an untimed warm-up run first; the timed training interleaved in "
-         f"{len(res['pieces'])} pieces)."), "",
+         f"{len(res['pieces'])} pieces). Seed axis: `{res['seed_axis']}`, chosen by the "
+         "warm-up group's timing of one group update on each axis ("
+         + ", ".join(f"{k} {v:.3f} s" for k, v in res["seed_axis_timed_s"].items()) + ")."),
+        "",
         md_table(["measure", "value"], [
             ["vectorized_speedup (sequential wall / vectorised wall)", res["vectorized_speedup"]],
             ["steady-state train-loop speedup", res["steady_state_loop_speedup"]],
