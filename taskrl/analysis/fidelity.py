@@ -31,7 +31,6 @@ generating vs chosen weight, with y = x) to ``out`` — never into the run direc
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from taskrl.analysis.output import results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory, TrajectoryCache
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import RelabelContext, ValueFn, candidate_tasks
@@ -358,22 +358,11 @@ def write_fidelity(run_dir: Path | str, out: Path | str, n_tasks: int = 1000, k:
                    seed: int = DEFAULT_SEED, deterministic: bool = True) -> FidelityOutput:
     """:func:`fidelity_of_run`, then ``fidelity.{json,md,png}`` in ``out`` (the CLI's default
     is ``taskrl-results/<run>``; never the run directory)."""
-    out_dir = Path(out)
-    if out_dir.resolve() == Path(run_dir).resolve() or Path(run_dir).resolve() in \
-            out_dir.resolve().parents:
-        raise TaskRLError(f"--out {out_dir} is inside the run dir {run_dir}; `taskrl fidelity` "
-                          "never writes there: pick another --out")
+    out_dir = results_dir(run_dir, out, "taskrl fidelity")
     res = fidelity_of_run(run_dir, n_tasks, k, n_cache, strategies, seed, deterministic)
     md = fidelity_markdown(res)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        json_path, md_path = out_dir / "fidelity.json", out_dir / "fidelity.md"
-        json_path.write_text(json.dumps(res, indent=1))
-        md_path.write_text(md)
-        png = fidelity_png(res, out_dir / "fidelity.png")
-    except OSError as exc:
-        raise TaskRLError(f"cannot write to {out_dir}: {exc.strerror or exc}; pass another "
-                          "--out") from None
+    json_path, md_path, png = write_json_md(
+        out_dir, "fidelity", res, md, lambda: fidelity_png(res, out_dir / "fidelity.png"))
     return FidelityOutput(json_path, md_path, png, md, res)
 
 

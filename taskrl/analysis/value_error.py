@@ -26,7 +26,6 @@ without selection; ``own``: on the task the trajectory was collected for).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from taskrl.analysis.fidelity import DEFAULT_SEED, check_arguments, choose_tasks, rollout_tasks
+from taskrl.analysis.output import results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import ValueFn
@@ -220,21 +220,10 @@ def write_value_error(run_dir: Path | str, out: Path | str, n_tasks: int = 200, 
                       seed: int = DEFAULT_SEED) -> ValueErrorOutput:
     """:func:`value_error_of_run`, then ``value_error.{json,md}`` in ``out`` (never inside the
     run directory)."""
-    out_dir = Path(out)
-    if out_dir.resolve() == Path(run_dir).resolve() or Path(run_dir).resolve() in \
-            out_dir.resolve().parents:
-        raise TaskRLError(f"--out {out_dir} is inside the run dir {run_dir}; the analysis never "
-                          "writes there: pick another --out")
+    out_dir = results_dir(run_dir, out, "taskrl value-error")
     res = value_error_of_run(run_dir, n_tasks, k, n_rollouts, strategies, seed)
     md = value_error_markdown(res)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        json_path, md_path = out_dir / "value_error.json", out_dir / "value_error.md"
-        json_path.write_text(json.dumps(res, indent=1))
-        md_path.write_text(md)
-    except OSError as exc:
-        raise TaskRLError(f"cannot write to {out_dir}: {exc.strerror or exc}; pass another "
-                          "--out") from None
+    json_path, md_path, _ = write_json_md(out_dir, "value_error", res, md)
     return ValueErrorOutput(json_path, md_path, md, res)
 
 

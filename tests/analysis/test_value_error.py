@@ -128,3 +128,5 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
     assert tree(gh_run) == before  # read-only
     assert main(["value-error", str(gh_run), "--tasks", "1", "--out", str(tmp_path / "o")]) == 2
     assert ">= 2" in capsys.readouterr().err
+    assert main(["value-error", str(gh_run), "--out", str(gh_run / "eval")]) == 2
+    assert "never writes there" in capsys.readouterr().err
