@@ -18,10 +18,11 @@ module measures it on a trained hindsight run:
 
 Per strategy: mean V̂, V_MC and their difference ``bias = V̂ − V_MC`` (with its standard
 error over trajectories), the estimated advantage R(τ|z) − V̂ and the Monte-Carlo one
-R(τ|z) − V_MC. SAC's soft Q also holds the entropy bonus −α Σ_t γ^t log π(a_t|s_t), which
-V_MC leaves out: an offset shared by all rows up to how the policy's entropy varies with z,
-so compare the rows' biases with each other (``random``: the critic's error on a task drawn
-without selection; ``own``: on the task the trajectory was collected for).
+R(τ|z) − V_MC. SAC's soft Q also holds the entropy bonus −α Σ_{t≥1} γ^t log π(a_t|s_t):
+V_MC adds it when the agent gives it (:meth:`taskrl.agents.sac.SACAgent.entropy_bonus`), so
+an accurate critic has bias ≈ 0 on every row. Compare the rows' biases with each other
+(``random``: the critic's error on a task drawn without selection; ``own``: on the task the
+trajectory was collected for).
 """
 
 from __future__ import annotations
@@ -45,15 +46,21 @@ DEFAULT_STRATEGIES = ("advantage", "random")
 
 ActFn = Callable[[np.ndarray, np.ndarray, bool], np.ndarray]
 """``act(obs (B, obs_dim), tasks (B, task_dim), deterministic) -> actions (B, act_dim)``."""
+BonusFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``bonus(obs (B, obs_dim), tasks (B, task_dim), actions (B, act_dim)) -> (B,)``: the
+per-step term a soft critic adds to the reward (SAC: −α log π(a|s, z),
+:meth:`taskrl.agents.sac.SACAgent.entropy_bonus`)."""
 
 
 def mc_values(make_env: Callable[[], Any], act: ActFn, tasks: np.ndarray, seeds: Sequence[int],
-              gamma: float, n_rollouts: int, n_envs: int = 64
+              gamma: float, n_rollouts: int, n_envs: int = 64, bonus: BonusFn | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Monte-Carlo V(s_0, z) for each ``tasks[i]``: the mean discounted return of
     ``n_rollouts`` episodes reset with ``seeds[i]``, first action ``act(.., True)`` (π_det),
-    then ``act(.., False)``. Returns the values ``(n,)``, the standard error of each ``(n,)``
-    and the first observation of every rollout ``(n, n_rollouts, obs_dim)``."""
+    then ``act(.., False)``; with ``bonus``, ``γ^t bonus(s_t, z, a_t)`` is added at every step
+    t ≥ 1 (the soft value of a soft critic's Q(s_0, π_det(s_0))). Returns the values ``(n,)``,
+    the standard error of each ``(n,)`` and the first observation of every rollout
+    ``(n, n_rollouts, obs_dim)``."""
     from taskrl.rollout.episodes import run_episodes
 
     tasks = np.asarray(tasks, np.float32)
@@ -80,6 +87,11 @@ def mc_values(make_env: Callable[[], Any], act: ActFn, tasks: np.ndarray, seeds:
             for i, t in enumerate(ep.transitions):
                 first_obs.append(np.asarray(t["obs"][0], np.float32))
                 r = np.asarray(t["rewards"], np.float64)
+                if bonus is not None and len(r) > 1:
+                    z = np.repeat(wave[i][None], len(r) - 1, axis=0)
+                    r = r.copy()
+                    r[1:] += np.asarray(bonus(t["obs"][1:].astype(np.float32), z,
+                                              t["actions"][1:].astype(np.float32)), np.float64)
                 returns[start + i] = float(np.sum(r * gamma ** np.arange(len(r))))
     finally:
         for env in envs:
@@ -105,9 +117,10 @@ def value_error(
     family: Any, trajectories: Sequence[Trajectory], reset_seeds: Sequence[int], gamma: float,
     value_fn: ValueFn, act: ActFn, make_env: Callable[[], Any],
     strategies: Sequence[str] = DEFAULT_STRATEGIES, k: int = 100, n_rollouts: int = 16,
-    seed: int = DEFAULT_SEED,
+    seed: int = DEFAULT_SEED, bonus: BonusFn | None = None,
 ) -> dict[str, Any]:
-    """The critic's error on each strategy's chosen tasks and on the own z (module docstring).
+    """The critic's error on each strategy's chosen tasks and on the own z (module docstring);
+    ``bonus``: the soft critic's per-step term, added to V_MC (:func:`mc_values`).
 
     ``trajectories[j]`` was reset with ``reset_seeds[j]``; the Monte-Carlo rollouts of its
     tasks are reset with the same seed. Returns ``{"n", "k", "n_rollouts", "gamma",
@@ -134,11 +147,13 @@ def value_error(
                                      np.ones((1, len(t)), np.float32), z[None], gamma)[0, 0])
             for t, z in zip(trajectories, tasks, strict=True)])
         v_hat = np.asarray(value_fn(s0, tasks), np.float64)
-        v_mc, _, starts = mc_values(make_env, act, tasks, reset_seeds, gamma, n_rollouts)
+        v_mc, _, starts = mc_values(make_env, act, tasks, reset_seeds, gamma, n_rollouts,
+                                    bonus=bonus)
         out[name] = _summary(v_hat, v_mc, ret)
         s0_diff = max(s0_diff, float(np.max(np.abs(starts - s0[:, None]))))
     return {"n": len(trajectories), "k": k, "n_rollouts": n_rollouts, "gamma": gamma,
-            "seed": seed, "s0_max_abs_diff": s0_diff, "strategies": out}
+            "seed": seed, "soft": bonus is not None, "s0_max_abs_diff": s0_diff,
+            "strategies": out}
 
 
 def value_error_of_run(run_dir: Path | str, n_tasks: int = 200, k: int = 100,
@@ -146,7 +161,8 @@ def value_error_of_run(run_dir: Path | str, n_tasks: int = 200, k: int = 100,
                        seed: int = DEFAULT_SEED) -> dict[str, Any]:
     """:func:`value_error` on the newest checkpoint of the hindsight run in ``run_dir``
     (opened read-only): its stochastic policy on ``n_tasks`` tasks z ~ T (drawn with
-    ``seed``), its V(s, z), its γ."""
+    ``seed``), its V(s, z), its γ, and its entropy bonus where it has one (SAC: the Monte-Carlo
+    value is then the soft value its critic estimates)."""
     from taskrl.config import GHConfig
     from taskrl.run import Run, load_config
     from taskrl.tasks.registry import make_family
@@ -172,7 +188,8 @@ def value_error_of_run(run_dir: Path | str, n_tasks: int = 200, k: int = 100,
 
         trajs = rollout_tasks(make_env, lambda o, z: act(o, z, False), tasks, seed=seed)
         res = value_error(family, trajs, [seed + j for j in range(n_tasks)], config.gamma,
-                          agent.value, act, make_env, strategies, k, n_rollouts, seed)
+                          agent.value, act, make_env, strategies, k, n_rollouts, seed,
+                          bonus=getattr(agent, "entropy_bonus", None))
         env_steps = int(run.trainer.env_steps)
     finally:
         close = getattr(run.trainer, "close", None)
@@ -193,7 +210,9 @@ def value_error_markdown(res: dict[str, Any]) -> str:
         "# The critic's error on the chosen tasks", "",
         (f"{source}; each strategy picks one of K = {res['k']} random candidates. V̂ = the "
          f"agent's V(s0, z); V_MC = mean discounted return (γ = {res['gamma']}) of "
-         f"{res['n_rollouts']} rollouts from s0 (first action π_det); bias = V̂ − V_MC "
+         f"{res['n_rollouts']} rollouts from s0 (first action π_det"
+         + ("; with the soft critic's entropy bonus −α log π from step 1" if res.get("soft")
+            else "; rewards only") + "); bias = V̂ − V_MC "
          "(± standard error over trajectories). A selection bias shows as a bias below the "
          "`random` row's."),
         "",

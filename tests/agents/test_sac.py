@@ -144,6 +144,26 @@ def test_target_moves_by_polyak_tau(fresh):
 # ---------------------------------------------------------------------------------------
 # value (Eq. 3.8) and act
 # ---------------------------------------------------------------------------------------
+def test_entropy_bonus_is_minus_alpha_log_prob_of_the_sampled_action(fresh):
+    # The log-probability SAC's critic target uses (tanh_gaussian_sample), at the same action.
+    from taskrl.distributions import tanh_gaussian_sample
+
+    agent = fresh
+    b = small_batch(3, b=9)
+    mean, log_std = agent.policy.apply(agent.state.actor, b["obs"], b["tasks"])
+    a, logp = tanh_gaussian_sample(jax.random.PRNGKey(4), mean, log_std)
+    bonus = agent.entropy_bonus(b["obs"], b["tasks"], np.asarray(a))
+    alpha = float(np.exp(agent.state.log_alpha))
+    assert bonus.shape == (9,)
+    # Away from saturation they agree to float precision; at |a| ≈ 1 − 2e-6 (two rows here)
+    # float32 keeps only a few digits of 1 − |a|, so atanh(a) and log π drift by ~1e-2.
+    inner = np.all(np.abs(np.asarray(a)) < 0.9999, axis=1)
+    assert inner.sum() >= 6
+    np.testing.assert_allclose(bonus[inner], -alpha * np.asarray(logp)[inner], rtol=1e-4,
+                               atol=1e-4)
+    np.testing.assert_allclose(bonus[~inner], -alpha * np.asarray(logp)[~inner], atol=0.05)
+
+
 def test_value_is_min_twin_q_at_deterministic_action(fresh):
     agent = fresh
     b = small_batch(2, b=11)

@@ -58,6 +58,14 @@ def test_mc_value_takes_the_deterministic_action_first_only():
     np.testing.assert_allclose(v, np.cos(th) ** 2 / (4 * np.sin(th)), rtol=1e-5)
 
 
+def test_mc_value_adds_the_soft_bonus_from_the_second_step():
+    z = np.array([[0.8], [1.3]], np.float32)
+    v, _, _ = mc_values(Tradeoff, optimal_act, z, [1, 2], GAMMA, n_rollouts=2,
+                        bonus=lambda o, t, a: np.full(len(o), 0.5))
+    soft = 0.5 * sum(GAMMA**t for t in range(1, H))
+    np.testing.assert_allclose(v, exact_value(np.zeros((2, 1)), z) + soft, rtol=1e-5)
+
+
 def test_an_exact_critic_has_no_bias_on_any_row(trajectories):
     fam, trajs = trajectories
     res = value_error(fam, trajs, [SEED + j for j in range(N)], GAMMA, exact_value,
@@ -121,6 +129,7 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
     data = json.loads((out / "value_error.json").read_text())
     assert data["n"] == 6 and data["k"] == 5 and data["n_rollouts"] == 2
     assert data["env"] == "PointReacher" and data["s0_max_abs_diff"] == 0.0
+    assert data["soft"] is True  # SAC: V_MC holds its entropy bonus
     assert set(data["strategies"]) == {"advantage", "random", OWN}
     for row in data["strategies"].values():
         assert math.isfinite(row["bias_mean"]) and row["bias_se"] >= 0

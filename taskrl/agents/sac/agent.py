@@ -17,6 +17,8 @@ from taskrl.agents.offpolicy import JittedOffPolicyAgent
 from taskrl.agents.sac.hyperparams import SACHyperparams
 from taskrl.agents.sac.losses import actor_loss, critic_loss, temperature_loss
 from taskrl.agents.sac.networks import Policy, TwinQ, sample_tanh_gaussian
+from taskrl.agents.state import shared_functions
+from taskrl.distributions import tanh_gaussian_log_prob
 
 
 class SACState(NamedTuple):
@@ -43,6 +45,9 @@ class SACAgent(JittedOffPolicyAgent):
         self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
         self.opt = optax.adam(hp.lr)
         self._setup((obs_dim, act_dim, task_dim, hp), seed)
+        (self._entropy_bonus,) = shared_functions(
+            self, (obs_dim, act_dim, task_dim, hp, "entropy_bonus"),
+            lambda t: (jax.jit(t._entropy_bonus_impl),))
 
     # ---- state ------------------------------------------------------------------------
     def _init_state(self, seed: int) -> SACState:
@@ -86,6 +91,18 @@ class SACAgent(JittedOffPolicyAgent):
     def _value_impl(self, state: SACState, obs: jax.Array, task: jax.Array) -> jax.Array:
         mean, _ = self.policy.apply(state.actor, obs, task)
         return jnp.min(self.q.apply(state.critic, obs, task, jnp.tanh(mean)), axis=0)
+
+    def entropy_bonus(self, obs: np.ndarray, task: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """−α log π(a|s, z) for each row: the soft-value term that SAC's critic target adds at
+        every step after the first (Haarnoja et al. 2018; :func:`critic_loss`), which a
+        Monte-Carlo estimate of :meth:`value` needs besides the rewards. ``(B,)``."""
+        return np.asarray(self._entropy_bonus(self.state, obs, task, actions))
+
+    def _entropy_bonus_impl(self, state: SACState, obs: jax.Array, task: jax.Array,
+                            actions: jax.Array) -> jax.Array:
+        mean, log_std = self.policy.apply(state.actor, obs, task)
+        logp = tanh_gaussian_log_prob(actions, mean, log_std)
+        return -jnp.exp(state.log_alpha) * logp
 
     # ---- learning ---------------------------------------------------------------------
     def _update_many_impl(self, state: SACState, batches: dict[str, jax.Array]):
