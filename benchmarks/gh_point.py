@@ -26,6 +26,14 @@ PointReacher's 5 seeds x 5 strategies x 20k steps take about 14 hours; PointTraj
     python benchmarks/gh_point.py --seeds 10
     python benchmarks/gh_point.py --envs PointTrajectory --steps 20000   # 91 min
     python benchmarks/gh_point.py --quick         # 2 seeds, tiny budget: checks the script runs
+    python benchmarks/gh_point.py --envs PointReacher --groups none,advantage,advantage-k10 \
+        --variant advantage-k10=advantage:n_candidates=10     # an ablation beside the figure
+
+A *variant* (``--variant NAME=STRATEGY:key=value,...``) is one more group: the strategy's
+preset with extra overrides, trained at the same settings into ``ROOT/ENV/NAME`` and reported
+as its own row. ``--groups`` picks which groups this invocation trains (default: the env's
+strategies, then the variants); the summary covers every group present under ``ROOT/ENV``
+that is a strategy or a named variant.
 """
 
 from __future__ import annotations
@@ -80,12 +88,42 @@ def overrides_for(env: str, quick: bool, steps: int | None) -> list[str]:
     return [*base, f"total_steps={steps}"] if steps and not quick else list(base)
 
 
-def run_env(root: Path, env: str, seeds: int, quick: bool, steps: int | None) -> None:
+Variant = tuple[str, list[str]]
+"""A variant group: (strategy, extra overrides)."""
+
+
+def parse_variant(text: str) -> tuple[str, Variant]:
+    """``NAME=STRATEGY:key=value,key=value`` → ``(NAME, (STRATEGY, ["key=value", ...]))``;
+    a one-line error (SystemExit) for anything else."""
+    name, sep, rest = text.partition("=")
+    strategy, _, extra = rest.partition(":")
+    overrides = [o for o in extra.split(",") if o]
+    known = {s for ss in STRATEGIES.values() for s in ss}
+    if not sep or not name or strategy not in known or any("=" not in o for o in overrides):
+        raise SystemExit(f"--variant {text!r}: expected NAME=STRATEGY:key=value,... with "
+                         f"STRATEGY one of {', '.join(sorted(known))}")
+    if name in known:
+        raise SystemExit(f"--variant {text!r}: the name {name!r} is a strategy's; pick another")
+    return name, (strategy, overrides)
+
+
+def groups_of(env: str, variants: dict[str, Variant]) -> dict[str, Variant]:
+    """The env's groups in training order: its strategies (no extra overrides), then the
+    variants of strategies it has."""
+    out: dict[str, Variant] = {s: (s, []) for s in STRATEGIES[env]}
+    out.update({n: v for n, v in variants.items() if v[0] in STRATEGIES[env]})
+    return out
+
+
+def run_env(root: Path, env: str, seeds: int, quick: bool, steps: int | None,
+            groups: dict[str, Variant], only: list[str] | None = None) -> None:
     prefix = SETTINGS[env][0]
-    for strategy in STRATEGIES[env]:
-        print(f"{env} {strategy}: {seeds} seeds vectorised", flush=True)
-        run_vectorized(f"{prefix}-{strategy}", list(range(seeds)), root / env / strategy,
-                       overrides_for(env, quick, steps))
+    for name, (strategy, extra) in groups.items():
+        if only is not None and name not in only:
+            continue
+        print(f"{env} {name}: {seeds} seeds vectorised", flush=True)
+        run_vectorized(f"{prefix}-{strategy}", list(range(seeds)), root / env / name,
+                       [*overrides_for(env, quick, steps), *extra])
 
 
 def seed_axis(group_dir: Path) -> str | None:
@@ -111,11 +149,14 @@ def group_train_s(group_dir: Path) -> float:
 
 
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
-                  steps: int | None, command: str) -> dict:
-    """One env's entry: its settings, seeds, date and wall-clock, and per strategy the final
-    return (mean, 95 % CI, std, per seed), the mean curve and the steps to None's final."""
-    curves = load_curves(find_run_dirs([root / env]))
-    by = {s: [c for c in curves if c.label == s] for s in STRATEGIES[env]}
+                  steps: int | None, command: str, groups: dict[str, Variant] | None = None
+                  ) -> dict:
+    """One env's entry: its settings, seeds, date and wall-clock, and per group present (the
+    strategies, then the variants) the final return (mean, 95 % CI, std, per seed), the mean
+    curve and the steps to None's final. Each group is read from its own dir."""
+    groups = groups_of(env, {}) if groups is None else groups
+    by = {name: load_curves(find_run_dirs([root / env / name])) for name in groups
+          if (root / env / name).is_dir()}
     none_steps, none_mean, _ = aggregate(by["none"])
     none_final = float(none_mean[-1])
     strategies = {}
@@ -133,9 +174,12 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
             "curve_std": std.tolist(), "seed_axis": seed_axis(root / env / s),
             "group_train_s": round(group_train_s(root / env / s), 1),
         }
+        if groups[s][1]:
+            strategies[s].update({"strategy": groups[s][0], "overrides": groups[s][1]})
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
             "wall_clock_s": round(wall_s, 1),
-            "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1), "date": time.strftime("%Y-%m-%d"),
+            "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1),
+            "date": time.strftime("%Y-%m-%d"),
             "command": command, "strategies": strategies}
 
 
@@ -202,8 +246,14 @@ def main() -> None:
     p.add_argument("--envs", nargs="+", choices=list(SETTINGS), default=list(SETTINGS),
                    help="which envs to run (the others' entries in the JSON are kept)")
     p.add_argument("--root", default="runs/bench-gh_point")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME=STRATEGY:k=v,...",
+                   help="an extra group: a strategy with extra overrides (repeatable)")
+    p.add_argument("--groups", default=None,
+                   help="comma-separated groups to train now (default: all of the env's)")
     p.add_argument("--quick", action="store_true")
     args = p.parse_args()
+    variants = dict(parse_variant(v) for v in args.variant)
+    only = None if args.groups is None else [g for g in args.groups.split(",") if g]
     seeds = 2 if args.quick else args.seeds
     root = Path(args.root + ("-quick" if args.quick else ""))
     name = "gh_point_quick" if args.quick else "gh_point"
@@ -211,9 +261,13 @@ def main() -> None:
     new_envs = {}
     for env in args.envs:
         t0 = time.time()
-        run_env(root, env, seeds, args.quick, args.steps)
+        groups = groups_of(env, variants)
+        if only is not None and not set(only) & set(groups):
+            raise SystemExit(f"--groups {args.groups}: none of them is a group of {env} "
+                             f"({', '.join(groups)})")
+        run_env(root, env, seeds, args.quick, args.steps, groups, only)
         new_envs[env] = summarise_env(root, env, seeds, time.time() - t0, args.quick,
-                                      args.steps, command)
+                                      args.steps, command, groups)
     path = RESULTS / f"{name}.json"
     previous = json.loads(path.read_text()) if path.exists() else None
     res = merged(previous, new_envs, args.quick)

@@ -1,9 +1,17 @@
-"""Learning curves: mean ± std over seeds, one line per relabeler (thesis 001, Fig 3.4)."""
+"""Learning curves: mean ± std over seeds, one line per relabeler (thesis 001, Fig 3.4).
+
+A curve's *label* is its relabeler (its preset for runs without one), plus ``key=value`` for
+every config key that differs between the runs of that relabeler in the same env family (a
+``--grid`` axis or an ablation, e.g. ``advantage n_candidates=10``), so variants are never
+averaged together; the seed never counts.
+"""
 
 from __future__ import annotations
 
+import json
 import re
-from dataclasses import dataclass, field
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +33,37 @@ class RunCurve:
     evals: tuple[dict[str, Any], ...] = field(default=(), compare=False, repr=False)
     """The metrics.jsonl rows that hold an evaluation (``eval_return`` and e.g. V-MPO's
     ``eval/train/success``), in order."""
+
+
+IGNORED_KEYS = frozenset({"seed", "preset", "run_dir"})
+"""Config keys that never name a variant: every seed differs in them, and the preset is the
+base of the label where it is one."""
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return ",".join(map(str, v))
+    return str(v)
+
+
+def variant_labels(curves: Sequence[RunCurve], base: Callable[[RunCurve], str],
+                   group: Callable[[RunCurve], Hashable]) -> dict[Path, str]:
+    """Run dir → ``base(c)`` plus ``key=value`` for each config key (not in
+    :data:`IGNORED_KEYS`) whose value differs between the runs of one ``group``, in key
+    order."""
+    groups: dict[Hashable, list[RunCurve]] = {}
+    for c in curves:
+        groups.setdefault(group(c), []).append(c)
+    out: dict[Path, str] = {}
+    for members in groups.values():
+        keys = sorted({k for c in members for k in c.config} - IGNORED_KEYS)
+        varying = [k for k in keys
+                   if len({json.dumps(c.config.get(k), sort_keys=True, default=str)
+                           for c in members}) > 1]
+        for c in members:
+            extra = " ".join(f"{k}={_fmt_value(c.config.get(k))}" for k in varying)
+            out[c.run_dir] = f"{base(c)} {extra}".strip()
+    return out
 
 
 def find_run_dirs(paths: list[Path]) -> list[Path]:
@@ -60,7 +99,8 @@ def load_curves(run_dirs: list[Path]) -> list[RunCurve]:
             returns=np.array([r["eval_return"] for r in rows], float),
             config=cfg, evals=tuple(rows),
         ))
-    return curves
+    names = variant_labels(curves, lambda c: c.label, lambda c: (c.env.split(":")[0], c.label))
+    return [replace(c, label=names[c.run_dir]) for c in curves]
 
 
 def common_grid(steps: list[np.ndarray], values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

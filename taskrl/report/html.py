@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from taskrl.errors import TaskRLError
-from taskrl.report.curves import RunCurve, common_grid, find_run_dirs, load_curves
+from taskrl.report.curves import RunCurve, common_grid, find_run_dirs, load_curves, variant_labels
 from taskrl.report.stats import (
     BAND_RESAMPLES,
     CONFIDENCE,
@@ -59,7 +59,6 @@ THESIS_NUMBERS = Path(__file__).with_name("thesis_numbers.yaml")
 MANIFEST_NAMES = ("sweep.json", "manifest.json", "sweep_manifest.json")
 """Sweep manifests the page summarises when a sweep dir holds one (first found wins; any
 other ``*manifest*.json`` at the sweep root is read too)."""
-IGNORED_KEYS = frozenset({"seed", "preset", "run_dir"})
 GATHER = ("SnakeGather", "AntGather")
 METAWORLD = ("ML10", "ML45")
 PERTURBATIONS = ("mass", "damping", "inertia", "friction")
@@ -166,27 +165,12 @@ def load_sweep(path: Path, extra: Iterable[Path] = ()) -> Sweep:
 
 
 # ---- labels and groups -------------------------------------------------------------------
-def _fmt_value(v: Any) -> str:
-    if isinstance(v, list | tuple):
-        return ",".join(map(str, v))
-    return str(v)
-
-
 def labels(curves: Sequence[RunCurve]) -> dict[Path, str]:
     """Run dir → label: the preset plus the keys that vary between its runs (not the seed)."""
-    by_preset: dict[str, list[RunCurve]] = {}
-    for c in curves:
-        by_preset.setdefault(str(c.config.get("preset", c.label)), []).append(c)
-    out: dict[Path, str] = {}
-    for preset, group in by_preset.items():
-        keys = sorted({k for c in group for k in c.config} - IGNORED_KEYS)
-        varying = [k for k in keys
-                   if len({json.dumps(c.config.get(k), sort_keys=True, default=str)
-                           for c in group}) > 1]
-        for c in group:
-            extra = " ".join(f"{k}={_fmt_value(c.config.get(k))}" for k in varying)
-            out[c.run_dir] = f"{preset} {extra}".strip()
-    return out
+    def preset(c: RunCurve) -> str:
+        return str(c.config.get("preset", c.label))
+
+    return variant_labels(curves, preset, preset)
 
 
 def family_of(c: RunCurve) -> str:

@@ -1,5 +1,6 @@
 """benchmarks/gh_point.py without training: a group's training time and seed axis come from its
-run dirs' kept rows and vectorized.json, so a resumed invocation reports them whole."""
+run dirs' kept rows and vectorized.json, so a resumed invocation reports them whole; variant
+groups (an ablation beside the figure) parse, order and report as their own rows."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
@@ -40,3 +43,42 @@ def test_a_group_without_the_record_has_no_seed_axis(tmp_path) -> None:
     group = _group(tmp_path / "none", {"seed0": [{"env_steps": 0}]}, None)
     assert gh_point.seed_axis(group) is None
     assert gh_point.group_train_s(group) == 0.0
+
+
+def test_variant_parsing_and_group_order() -> None:
+    name, variant = gh_point.parse_variant("advantage-k10=advantage:n_candidates=10,m=1")
+    assert (name, variant) == ("advantage-k10", ("advantage", ["n_candidates=10", "m=1"]))
+    groups = gh_point.groups_of("PointReacher", {name: variant, "her-x": ("her", [])})
+    assert list(groups) == [*gh_point.STRATEGIES["PointReacher"], "advantage-k10", "her-x"]
+    # A variant of a strategy the env lacks (HER on PointTrajectory) is not its group.
+    assert "her-x" not in gh_point.groups_of("PointTrajectory", {"her-x": ("her", [])})
+    for bad in ("advantage", "x=nope:k=1", "x=air:novalue", "air=air:k=1"):
+        with pytest.raises(SystemExit, match="--variant"):
+            gh_point.parse_variant(bad)
+
+
+def _run(d: Path, relabeler: str, seed: int, returns: list[float], **cfg) -> None:
+    d.mkdir(parents=True)
+    (d / "config.yaml").write_text(yaml.safe_dump(
+        {"env": "PointReacher", "relabeler": relabeler, "seed": seed, **cfg}))
+    rows = [{"env_steps": 100 * i, "eval_return": r} for i, r in enumerate(returns)]
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def test_a_variant_is_its_own_row_read_from_its_own_dir(tmp_path) -> None:
+    env = tmp_path / "PointReacher"
+    for seed in (0, 1):
+        _run(env / "none" / f"seed{seed}", "none", seed, [-3.0, -2.0, -1.0])
+        _run(env / "advantage" / f"seed{seed}", "advantage", seed, [-3.0, -2.5, -2.0 + seed])
+        _run(env / "advantage-k10" / f"seed{seed}", "advantage", seed, [-3.0, -1.0, -0.5],
+             n_candidates=10)
+    groups = {"none": ("none", []), "advantage": ("advantage", []),
+              "advantage-k10": ("advantage", ["n_candidates=10"])}
+    entry = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd", groups)
+    rows = entry["strategies"]
+    assert list(rows) == ["none", "advantage", "advantage-k10"]  # groups without a dir: left out
+    assert rows["advantage"]["final_return_mean"] == pytest.approx(-1.5)
+    assert rows["advantage-k10"]["final_return_mean"] == pytest.approx(-0.5)
+    assert rows["advantage-k10"]["steps_to_reach_none_final"] == 100.0  # −1.0 ≥ None's −1.0
+    assert rows["advantage-k10"]["overrides"] == ["n_candidates=10"]
+    assert "overrides" not in rows["advantage"]

@@ -14,10 +14,10 @@ import yaml
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
 
 
-def _fake_run(d: Path, relabeler: str, seed: int, returns: list[float]) -> None:
+def _fake_run(d: Path, relabeler: str, seed: int, returns: list[float], **cfg) -> None:
     d.mkdir(parents=True)
     (d / "config.yaml").write_text(yaml.safe_dump(
-        {"env": "PointReacher", "relabeler": relabeler, "seed": seed}))
+        {"env": "PointReacher", "relabeler": relabeler, "seed": seed, **cfg}))
     rows = [{"env_steps": 100 * i, "loop": i, "eval_return": r} for i, r in enumerate(returns)]
     rows.insert(1, {"env_steps": 50, "loop": 1, "q_loss": 1.0})  # a row without evaluation
     (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
@@ -38,6 +38,29 @@ def test_mean_and_std_over_seeds(tmp_path: Path) -> None:
     table = md.read_text()
     assert "| PointReacher | air | 2 | 200 | 3.000 ± 1.000 |" in table
     assert "| PointReacher | none | 1 | 200 | 1.000 ± 0.000 |" in table
+
+
+def test_variants_of_a_relabeler_are_separate_lines(tmp_path: Path) -> None:
+    # A grid axis or an ablation (K = 10 vs 100): never averaged together; the seed and the
+    # env's options do not make a variant, and other relabelers keep their bare name.
+    for seed in (0, 1):
+        _fake_run(tmp_path / f"k10_{seed}", "advantage", seed, [0.0, 1.0], n_candidates=10)
+        _fake_run(tmp_path / f"k100_{seed}", "advantage", seed, [0.0, 3.0], n_candidates=100)
+        _fake_run(tmp_path / f"air{seed}", "air", seed, [0.0, 2.0], n_candidates=100)
+    _fake_run(tmp_path / "other_env", "advantage", 0, [0.0, 5.0], n_candidates=10,
+              env="PointTrajectory")
+    curves = load_curves(find_run_dirs([tmp_path]))
+    by = {}
+    for c in curves:
+        by.setdefault((c.env, c.label), []).append(c)
+    assert sorted(by) == [("PointReacher", "advantage n_candidates=10"),
+                          ("PointReacher", "advantage n_candidates=100"),
+                          ("PointReacher", "air"), ("PointTrajectory", "advantage")]
+    assert all(len(v) == 2 for k, v in by.items() if k[0] == "PointReacher")
+    _, md = write_report([tmp_path], tmp_path / "out")
+    table = md.read_text()
+    assert "| PointReacher | advantage n_candidates=10 | 2 | 100 | 1.000 ± 0.000 |" in table
+    assert "| PointReacher | advantage n_candidates=100 | 2 | 100 | 3.000 ± 0.000 |" in table
 
 
 def test_aggregate_stops_at_the_shortest_run(tmp_path: Path) -> None:
