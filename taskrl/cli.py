@@ -291,33 +291,36 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("--out", default=None, help="output dir (default: taskrl-results/<first run>)")
     sk.set_defaults(fn=_cmd_skills)
 
-    fi = sub.add_parser("fidelity", help="relabeling fidelity of a hindsight run: chosen vs "
-                        "generating task weights (thesis 001 Fig 3.7)")
-    fi.add_argument("run_dir")
-    fi.add_argument("--tasks", type=int, default=1000, help="rollouts measured (default 1000)")
-    fi.add_argument("--candidates", type=int, default=100, help="K (default 100)")
+    fi = _analysis_parser(sub, "fidelity", "relabeling fidelity of a hindsight run: chosen vs "
+                          "generating task weights (thesis 001 Fig 3.7)", 1000, "rollouts measured",
+                          "air,advantage,max_reward,random")
     fi.add_argument("--cache", type=int, default=10,
                     help="N prior trajectories AIR compares against (default 10)")
-    fi.add_argument("--strategies", default="air,advantage,max_reward,random",
-                    help="comma-separated relabelers (default air,advantage,max_reward,random)")
     fi.add_argument("--stochastic", action="store_true",
                     help="roll out the stochastic policy (default: deterministic)")
-    fi.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
-    fi.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
     fi.set_defaults(fn=_cmd_fidelity)
 
-    ve = sub.add_parser("value-error", help="the critic's error on the tasks each relabeler "
-                        "chooses (V(s0, z) vs Monte-Carlo returns) in a hindsight run")
-    ve.add_argument("run_dir")
-    ve.add_argument("--tasks", type=int, default=200, help="rollouts relabeled (default 200)")
-    ve.add_argument("--candidates", type=int, default=100, help="K (default 100)")
+    ve = _analysis_parser(sub, "value-error", "the critic's error on the tasks each relabeler "
+                          "chooses (V(s0, z) vs Monte-Carlo returns) in a hindsight run", 200,
+                          "rollouts relabeled", "advantage,random")
     ve.add_argument("--rollouts", type=int, default=16,
                     help="Monte-Carlo episodes per chosen task (default 16)")
-    ve.add_argument("--strategies", default="advantage,random",
-                    help="comma-separated relabelers (default advantage,random)")
-    ve.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
-    ve.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
     ve.set_defaults(fn=_cmd_value_error)
+    return p
+
+
+def _analysis_parser(sub: argparse._SubParsersAction, name: str, help: str, tasks: int,
+                     tasks_help: str, strategies: str) -> argparse.ArgumentParser:
+    """A subcommand that analyses one hindsight run's relabeling: RUN_DIR, --tasks,
+    --candidates, --strategies, --seed, --out (the arguments fidelity and value-error share)."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument("run_dir")
+    p.add_argument("--tasks", type=int, default=tasks, help=f"{tasks_help} (default {tasks})")
+    p.add_argument("--candidates", type=int, default=100, help="K (default 100)")
+    p.add_argument("--strategies", default=strategies,
+                   help=f"comma-separated relabelers (default {strategies})")
+    p.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
+    p.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
     return p
 
 

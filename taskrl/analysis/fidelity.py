@@ -32,13 +32,12 @@ generating vs chosen weight, with y = x) to ``out`` — never into the run direc
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from taskrl.analysis.output import results_dir, write_json_md
+from taskrl.analysis.output import AnalysisOutput, results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory, TrajectoryCache
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import RelabelContext, ValueFn, candidate_tasks
@@ -344,18 +343,9 @@ def fidelity_png(res: dict[str, Any], path: Path) -> Path:
     return path
 
 
-@dataclass
-class FidelityOutput:
-    json_path: Path
-    md_path: Path
-    png_path: Path
-    markdown: str
-    result: dict[str, Any]
-
-
 def write_fidelity(run_dir: Path | str, out: Path | str, n_tasks: int = 1000, k: int = 100,
                    n_cache: int = 10, strategies: Sequence[str] = DEFAULT_STRATEGIES,
-                   seed: int = DEFAULT_SEED, deterministic: bool = True) -> FidelityOutput:
+                   seed: int = DEFAULT_SEED, deterministic: bool = True) -> AnalysisOutput:
     """:func:`fidelity_of_run`, then ``fidelity.{json,md,png}`` in ``out`` (the CLI's default
     is ``taskrl-results/<run>``; never the run directory)."""
     out_dir = results_dir(run_dir, out, "taskrl fidelity")
@@ -363,10 +353,10 @@ def write_fidelity(run_dir: Path | str, out: Path | str, n_tasks: int = 1000, k:
     md = fidelity_markdown(res)
     json_path, md_path, png = write_json_md(
         out_dir, "fidelity", res, md, lambda: fidelity_png(res, out_dir / "fidelity.png"))
-    return FidelityOutput(json_path, md_path, png, md, res)
+    return AnalysisOutput(json_path, md_path, md, res, png)
 
 
-__all__ = ["DEFAULT_SEED", "DEFAULT_STRATEGIES", "NEAREST", "FidelityOutput", "candidate_rng",
+__all__ = ["DEFAULT_SEED", "DEFAULT_STRATEGIES", "NEAREST", "candidate_rng",
            "check_arguments", "choose_tasks",
            "fidelity_markdown", "fidelity_of_run", "fidelity_png", "relabel_fidelity",
            "reward_terms", "rollout_tasks", "write_fidelity"]

@@ -7,10 +7,23 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from taskrl.errors import TaskRLError
+
+
+@dataclass
+class AnalysisOutput:
+    """What an analysis wrote: its JSON and markdown (and figure, where it draws one), the
+    markdown text and the result it holds."""
+
+    json_path: Path
+    md_path: Path
+    markdown: str
+    result: dict[str, Any]
+    png_path: Path | None = None
 
 
 def results_dir(run_dir: Path | str, out: Path | str, command: str) -> Path:

@@ -28,14 +28,13 @@ trajectory was collected for).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from taskrl.analysis.fidelity import DEFAULT_SEED, check_arguments, choose_tasks, rollout_tasks
-from taskrl.analysis.output import results_dir, write_json_md
+from taskrl.analysis.output import AnalysisOutput, results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import ValueFn
@@ -226,25 +225,17 @@ def value_error_markdown(res: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-@dataclass
-class ValueErrorOutput:
-    json_path: Path
-    md_path: Path
-    markdown: str
-    result: dict[str, Any]
-
-
 def write_value_error(run_dir: Path | str, out: Path | str, n_tasks: int = 200, k: int = 100,
                       n_rollouts: int = 16, strategies: Sequence[str] = DEFAULT_STRATEGIES,
-                      seed: int = DEFAULT_SEED) -> ValueErrorOutput:
+                      seed: int = DEFAULT_SEED) -> AnalysisOutput:
     """:func:`value_error_of_run`, then ``value_error.{json,md}`` in ``out`` (never inside the
     run directory)."""
     out_dir = results_dir(run_dir, out, "taskrl value-error")
     res = value_error_of_run(run_dir, n_tasks, k, n_rollouts, strategies, seed)
     md = value_error_markdown(res)
     json_path, md_path, _ = write_json_md(out_dir, "value_error", res, md)
-    return ValueErrorOutput(json_path, md_path, md, res)
+    return AnalysisOutput(json_path, md_path, md, res)
 
 
-__all__ = ["DEFAULT_STRATEGIES", "OWN", "ValueErrorOutput", "mc_values", "value_error",
+__all__ = ["DEFAULT_STRATEGIES", "OWN", "mc_values", "value_error",
            "value_error_markdown", "value_error_of_run", "write_value_error"]
