@@ -1,9 +1,11 @@
-"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check, and one JAX
-compilation cache for the whole session."""
+"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check, one JAX
+compilation cache for the whole session, and an opt-in log of each test's JAX compile time."""
 
 from __future__ import annotations
 
+import json
 import os
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -70,6 +72,65 @@ def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator
         else:
             os.environ[k] = v
     compilation_cache.reset_cache()
+
+
+COMPILE_LOG_ENV = "TASKRL_COMPILE_LOG"
+"""Where to log compile time: with ``TASKRL_COMPILE_LOG=FILE python -m pytest`` every test
+appends one JSON line ``{"test", "wall_s", "trace_s", "lower_s", "compile_s"}`` (seconds this
+test's process spent tracing, lowering to MLIR and compiling in XLA or loading from the cache;
+subprocesses the test starts are not counted) and the run ends with the test files that
+compile most. For finding where the suite's time goes; off by default."""
+COMPILE_EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace_s",
+                  "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+                  "/jax/core/compile/backend_compile_duration": "compile_s"}
+_compile_seconds: dict[str, float] = {}
+
+
+def _on_jax_event(event: str, seconds: float, **_: Any) -> None:
+    key = COMPILE_EVENTS.get(event)
+    if key is not None:
+        _compile_seconds[key] = _compile_seconds.get(key, 0.0) + seconds
+
+
+_since_last_test: dict[str, float] = {"t": time.perf_counter()}
+if os.environ.get(COMPILE_LOG_ENV):  # listen from the start, before any module fixture
+    import jax.monitoring
+
+    jax.monitoring.register_event_duration_secs_listener(_on_jax_event)
+
+
+@pytest.fixture(autouse=True)
+def _log_compile_time(request: pytest.FixtureRequest) -> Iterator[None]:
+    """:data:`COMPILE_LOG_ENV`: one line per test, holding everything since the previous
+    test of this process ended (so the first test of a file carries its module fixtures)."""
+    path = os.environ.get(COMPILE_LOG_ENV)
+    if not path:
+        yield
+        return
+    yield
+    now = time.perf_counter()
+    row = {"test": request.node.nodeid, "wall_s": round(now - _since_last_test["t"], 3)}
+    row.update({k: round(_compile_seconds.get(k, 0.0) - _since_last_test.get(k, 0.0), 3)
+                for k in COMPILE_EVENTS.values()})
+    _since_last_test.update({"t": now, **_compile_seconds})
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """With :data:`COMPILE_LOG_ENV`: the 15 test files with the most compile time."""
+    path = os.environ.get(COMPILE_LOG_ENV)
+    if not path or not os.path.exists(path) or os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    files: dict[str, list[float]] = {}
+    for line in Path(path).read_text().splitlines():
+        row = json.loads(line)
+        tot = files.setdefault(row["test"].split("::")[0], [0.0, 0.0])
+        tot[0] += row["trace_s"] + row["lower_s"] + row["compile_s"]
+        tot[1] += row["wall_s"]
+    terminalreporter.section("JAX compile time per test file (TASKRL_COMPILE_LOG)")
+    for name, (comp, wall) in sorted(files.items(), key=lambda kv: -kv[1][0])[:15]:
+        terminalreporter.write_line(f"{comp:8.1f} s compiling of {wall:8.1f} s  {name}")
 
 
 def metrics_without_time(run_dir: Path) -> list[dict[str, Any]]:
