@@ -74,6 +74,10 @@ class JittedOffPolicyAgent:
     Subclasses call :meth:`_setup` with their settings key."""
 
     state: Any
+    stochastic_critic_policy: bool = True
+    """Whether the critic estimates the value of the stochastic behaviour policy (SAC: soft Q
+    of π) or of the deterministic one (TD3: Q of μ, exploration noise aside); a Monte-Carlo
+    check of :meth:`value` follows the same policy (:mod:`taskrl.analysis.value_error`)."""
     _update_many: Any
     _policy_out: Any
     """Jitted ``(actor params, obs, task) -> policy outputs``; :meth:`act_from` makes actions."""

@@ -161,7 +161,9 @@ def value_error_of_run(run_dir: Path | str, n_tasks: int = 200, k: int = 100,
     """:func:`value_error` on the newest checkpoint of the hindsight run in ``run_dir``
     (opened read-only): its stochastic policy on ``n_tasks`` tasks z ~ T (drawn with
     ``seed``), its V(s, z), its γ, and its entropy bonus where it has one (SAC: the Monte-Carlo
-    value is then the soft value its critic estimates)."""
+    value is then the soft value its critic estimates). The rollouts continue with the policy
+    the critic evaluates: the stochastic one (SAC), or the deterministic one for agents whose
+    ``stochastic_critic_policy`` is false (TD3)."""
     from taskrl.config import GHConfig
     from taskrl.run import Run, load_config
     from taskrl.tasks.registry import make_family
@@ -182,20 +184,28 @@ def value_error_of_run(run_dir: Path | str, n_tasks: int = 200, k: int = 100,
         def act(obs: np.ndarray, z: np.ndarray, deterministic: bool) -> np.ndarray:
             return agent.act(obs, z, rng, deterministic)
 
+        def continuation(obs: np.ndarray, z: np.ndarray, deterministic: bool) -> np.ndarray:
+            # The policy whose value the critic estimates: TD3's is μ, without its noise.
+            return act(obs, z, deterministic or not stochastic)
+
+        stochastic = bool(getattr(agent, "stochastic_critic_policy", True))
+
         def make_env() -> Any:
             return make_family(config.env)
 
         trajs = rollout_tasks(make_env, lambda o, z: act(o, z, False), tasks, seed=seed)
         res = value_error(family, trajs, [seed + j for j in range(n_tasks)], config.gamma,
-                          agent.value, act, make_env, strategies, k, n_rollouts, seed,
-                          bonus=getattr(agent, "entropy_bonus", None))
+                          agent.value, continuation, make_env, strategies, k, n_rollouts,
+                          seed, bonus=getattr(agent, "entropy_bonus", None))
         env_steps = int(run.trainer.env_steps)
     finally:
         close = getattr(run.trainer, "close", None)
         if close is not None:
             close()
     res.update({"run_dir": str(run_dir), "env": config.env, "relabeler": config.relabeler,
-                "env_steps": env_steps, "checkpoint": str(run.checkpoint)})
+                "agent": config.agent, "env_steps": env_steps,
+                "continuation": "stochastic" if stochastic else "deterministic",
+                "checkpoint": str(run.checkpoint)})
     return res
 
 

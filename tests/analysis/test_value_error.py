@@ -130,6 +130,7 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
     assert data["n"] == 6 and data["k"] == 5 and data["n_rollouts"] == 2
     assert data["env"] == "PointReacher" and data["s0_max_abs_diff"] == 0.0
     assert data["soft"] is True  # SAC: V_MC holds its entropy bonus
+    assert data["continuation"] == "stochastic"
     assert set(data["strategies"]) == {"advantage", "random", OWN}
     for row in data["strategies"].values():
         assert math.isfinite(row["bias_mean"]) and row["bias_se"] >= 0
@@ -139,3 +140,20 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
     assert ">= 2" in capsys.readouterr().err
     assert main(["value-error", str(gh_run), "--out", str(gh_run / "eval")]) == 2
     assert "never writes there" in capsys.readouterr().err
+
+
+def test_a_td3_run_is_checked_against_its_deterministic_policy(tmp_path) -> None:
+    # TD3's critic is the value of μ (no exploration noise) and has no entropy term.
+
+    from taskrl.analysis.value_error import value_error_of_run
+    from taskrl.config import GHConfig
+    from taskrl.run import Run
+
+    cfg = GHConfig(env="PointReacher", agent="td3", relabeler="advantage", hidden=(16,),
+                   batch_size=16, updates_per_loop=2, warmup_steps=40, total_steps=60,
+                   eval_every=60, checkpoint_every=60, n_candidates=8, replay_size=500)
+    Run.create(cfg.validate(), tmp_path / "td3").train(progress=False)
+    res = value_error_of_run(tmp_path / "td3", n_tasks=4, k=5, n_rollouts=2)
+    assert res["agent"] == "td3" and res["continuation"] == "deterministic"
+    assert res["soft"] is False and res["s0_max_abs_diff"] == 0.0
+    assert all(math.isfinite(r["bias_mean"]) for r in res["strategies"].values())

@@ -36,6 +36,8 @@ class TD3State(NamedTuple):
 class TD3Agent(JittedOffPolicyAgent):
     """``act``, ``update`` / ``update_many``, ``value`` and a checkpointable ``state``."""
 
+    stochastic_critic_policy = False
+
     def __init__(self, obs_dim: int, act_dim: int, task_dim: int, hp: TD3Hyperparams,
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.task_dim, self.hp = obs_dim, act_dim, task_dim, hp
