@@ -144,7 +144,6 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
 
 def test_a_td3_run_is_checked_against_its_deterministic_policy(tmp_path) -> None:
     # TD3's critic is the value of μ (no exploration noise) and has no entropy term.
-
     from taskrl.analysis.value_error import value_error_of_run
     from taskrl.config import GHConfig
     from taskrl.run import Run
