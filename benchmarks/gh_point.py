@@ -18,7 +18,8 @@ seeds, date and wall-clock.
 
 Cost on 2 CPU cores: about 1000 CPU-seconds per PointReacher seed per 10k env steps (the
 vectorised group does not make the updates cheaper on CPU: benchmarks/gh_vectorized.py), so
-PointReacher's 5 seeds x 5 strategies x 20k steps take about 14 hours; PointTrajectory's
+PointReacher's 5 seeds x 5 strategies x 20k steps take about 9-10 hours (a group trains
+160-200 env steps a minute alone on this 2-core AMD EPYC, 2026-12-20); PointTrajectory's
 (cheaper updates, 1.3 per env step) 5 seeds x 4 strategies x 20k steps took 91 min
 (2026-12-19); on one GPU the seeds of a group share the device (``jax.vmap``).
 
@@ -59,7 +60,7 @@ STRATEGIES = {
     "PointTrajectory": ("none", "random", "advantage", "air"),
     "PointReacher": ("none", "advantage", "air", "her", "random"),
 }
-"""Order of training: on PointReacher (about 3 h a group on 2 cores) the groups that answer the
+"""Order of training: on PointReacher (about 2 h a group on 2 cores) the groups that answer the
 open questions first — None, then advantage (does it degrade?), AIR, HER, random."""
 SETTINGS = {
     "PointTrajectory": ("gh-pointtrajectory", ["rlkit_init=true"]),
