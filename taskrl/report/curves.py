@@ -145,7 +145,8 @@ def write_report(paths: list[Path], out_dir: Path) -> tuple[list[Path], Path]:
         raise TaskRLError("the runs hold no evaluations yet; train longer than eval_every")
     out_dir.mkdir(parents=True, exist_ok=True)
     pngs: list[Path] = []
-    lines = ["| env | relabeler | seeds | env steps | final eval return (mean ± std) |",
+    lines = [("| env | curve (relabeler or preset, + differing settings) | seeds | env steps | "
+              "final eval return (mean ± std) |"),
              "|---|---|---|---|---|"]
     for env, by_label in sorted(_group(curves).items()):
         fig, ax = plt.subplots(figsize=(6, 4))
