@@ -83,14 +83,19 @@ def mc_values(make_env: Callable[[], Any], act: ActFn, tasks: np.ndarray, seeds:
                               seeds=[int(s) for s in rep_seeds[start:start + len(wave)]],
                               options=[{"task": z} for z in wave], keep_transitions=True)
             assert ep.transitions is not None
-            for i, t in enumerate(ep.transitions):
+            rewards = [np.array(t["rewards"], np.float64) for t in ep.transitions]
+            if bonus is not None:  # one call for the whole wave's steps t >= 1
+                later = [t["obs"][1:] for t in ep.transitions]
+                z = np.repeat(wave, [len(o) for o in later], axis=0)
+                extra = np.asarray(bonus(np.concatenate(later).astype(np.float32), z,
+                                         np.concatenate([t["actions"][1:] for t in
+                                                         ep.transitions]).astype(np.float32)),
+                                   np.float64)
+                cuts = np.cumsum([len(o) for o in later])[:-1]
+                for r, e in zip(rewards, np.split(extra, cuts), strict=True):
+                    r[1:] += e
+            for i, (t, r) in enumerate(zip(ep.transitions, rewards, strict=True)):
                 first_obs.append(np.asarray(t["obs"][0], np.float32))
-                r = np.asarray(t["rewards"], np.float64)
-                if bonus is not None and len(r) > 1:
-                    z = np.repeat(wave[i][None], len(r) - 1, axis=0)
-                    r = r.copy()
-                    r[1:] += np.asarray(bonus(t["obs"][1:].astype(np.float32), z,
-                                              t["actions"][1:].astype(np.float32)), np.float64)
                 returns[start + i] = float(np.sum(r * gamma ** np.arange(len(r))))
     finally:
         for env in envs:
