@@ -1,5 +1,6 @@
-"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check, one JAX
-compilation cache for the whole session, and an opt-in log of each test's JAX compile time."""
+"""Shared test helpers: the "resume mid-run equals an uninterrupted run" check, XLA's
+quick-compile setting and one JAX compilation cache for the whole session, and an opt-in log
+of each test's JAX compile time."""
 
 from __future__ import annotations
 
@@ -13,7 +14,20 @@ from typing import Any
 
 import pytest
 
-from taskrl.run import Run, read_metrics
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+"""XLA:CPU's code generation without LLVM optimisation, for the tests' processes and every
+subprocess they start. Two thirds of the suite's time is XLA compiling tiny programs (mostly
+LLVM; `TASKRL_COMPILE_LOG` below), which this makes about twice as fast, while the compiled
+code runs slower (about 1.6x on a small GTrXL gradient) -- a good trade for tests, none for
+training, so only the tests set it. Measured on the eight most compile-heavy test files (84
+tests, 3 workers on 2 cores, one after the other twice): 529 / 498 s without, 377 / 317 s with
+(0.68x). The same program, compiled with less effort: numbers may differ from an optimised
+build's in the last bits, and every comparison in the tests is between runs under one setting.
+Kept out when ``XLA_FLAGS`` already chooses an optimisation level."""
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+
+from taskrl.run import Run, read_metrics  # after XLA_FLAGS: jax reads them once
 
 CACHE_MIN_COMPILE_S = 0.0
 """Every compile is cached (JAX's default threshold is 1 s): a tiny trial's ~50 compiles of
