@@ -20,6 +20,7 @@ import pytest
 from taskrl.config import CONFIG_TYPES, GHConfig, RunConfig
 from taskrl.presets import get_preset
 from taskrl.run import Run
+from taskrl.tasks.registry import with_env_option
 
 BOOKKEEPING = {"to_dict", "validate", "_check_positive", "__repr__", "__eq__", "__hash__"}
 NOT_SETTINGS = {"preset", "algo"}
@@ -125,8 +126,13 @@ def test_every_config_field_is_read_by_what_trains(tmp_path, algo: str) -> None:
 
 @pytest.mark.slow
 def test_instruction_episode_fields_are_read(tmp_path) -> None:
-    cfg = replace(get_preset("ml10-rewards-quick"), n_envs=10, segment_length=4, batch_size=4,
-                  total_steps=40, eval_every=40, checkpoint_every=40, eval_episodes=1,
-                  bind_tasks=True)
+    # The network and batch of tests/agents/test_instruction_trainer.py's `tiny` (a 1-layer
+    # GTrXL of width 16, segments of 16, batches of 2), so the session's compilation cache
+    # holds its learner step; 10 envs for bind_tasks (one per ML10 train class).
+    cfg = get_preset("ml10-rewards-quick")
+    env = with_env_option(with_env_option(cfg.env, "n_trials", 1), "demo_every", 25)
+    cfg = replace(cfg, env=env, d_model=16, core_layers=1, num_heads=2, memory_len=8,
+                  n_envs=10, segment_length=16, batch_size=2, t_target=2, total_steps=160,
+                  eval_every=160, checkpoint_every=160, eval_episodes=1, bind_tasks=True)
     seen, _ = _train(cfg, tmp_path / "ml10")
     assert ONLY_ON_INSTRUCTION_ENVS <= seen
