@@ -66,6 +66,8 @@ def test_recurrent_core_state_is_stored_per_segment() -> None:
 def test_presets_run_end_to_end(tmp_path, preset: str) -> None:
     cfg = replace(get_preset(preset), n_envs=2, segment_length=8, batch_size=2, total_steps=64,
                   eval_every=32, checkpoint_every=32, eval_episodes=1, d_model=16, memory_len=8)
+    if cfg.core == "gtrxl":  # one layer: the preset's path, half the compiling
+        cfg = replace(cfg, core_layers=1)
     if preset.startswith("vmpo-ant"):
         cfg = replace(cfg, total_steps=32, eval_every=32)
     result = Run.create(cfg.validate(), tmp_path / "r").train(progress=False)
