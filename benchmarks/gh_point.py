@@ -152,9 +152,10 @@ def group_train_s(group_dir: Path) -> float:
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
                   steps: int | None, command: str, groups: dict[str, Variant] | None = None
                   ) -> dict:
-    """One env's entry: its settings, seeds, date and wall-clock, and per group present (the
-    strategies, then the variants) the final return (mean, 95 % CI, std, per seed), the mean
-    curve and the steps to None's final. Each group is read from its own dir."""
+    """One env's entry: its settings, seeds, date and wall-clock, the groups without a dir yet
+    (``groups_not_trained``), and per group present (the strategies, then the variants) the
+    final return (mean, 95 % CI, std, per seed), the mean curve and the steps to None's final.
+    Each group is read from its own dir."""
     groups = groups_of(env, {}) if groups is None else groups
     by = {name: load_curves(find_run_dirs([root / env / name])) for name in groups
           if (root / env / name).is_dir()}
@@ -178,6 +179,7 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
         if groups[s][1]:
             strategies[s].update({"strategy": groups[s][0], "overrides": groups[s][1]})
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
+            "groups_not_trained": [name for name in groups if name not in by],
             "wall_clock_s": round(wall_s, 1),
             "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1),
             "date": time.strftime("%Y-%m-%d"),
@@ -220,6 +222,9 @@ def markdown(res: dict) -> str:
         settings = " ".join(entry.get("settings") or [])
         lines.append(f"{env}: {entry.get('seeds')} seeds, `{settings}`, {entry.get('date')}, "
                      f"wall-clock {wall}, command `{entry.get('command')}`.")
+        if entry.get("groups_not_trained"):  # a figure still being trained: say what is missing
+            lines[-1] += (f" **Not trained yet: {', '.join(entry['groups_not_trained'])}** "
+                          "(the figure is incomplete).")
     lines += ["", header, "|---|---|---|---|---|"]
     for env, entry in res["envs"].items():
         for s, r in entry["strategies"].items():

@@ -76,7 +76,13 @@ def test_a_variant_is_its_own_row_read_from_its_own_dir(tmp_path) -> None:
               "advantage-k10": ("advantage", ["n_candidates=10"])}
     entry = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd", groups)
     rows = entry["strategies"]
-    assert list(rows) == ["none", "advantage", "advantage-k10"]  # groups without a dir: left out
+    assert list(rows) == ["none", "advantage", "advantage-k10"]
+    assert entry["groups_not_trained"] == []
+    partial = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd",
+                                     {**groups, "air": ("air", [])})
+    assert list(partial["strategies"]) == list(rows)  # a group without a dir: no row ...
+    assert partial["groups_not_trained"] == ["air"]  # ... and named as missing
+    assert "Not trained yet: air" in gh_point.markdown({"envs": {"PointReacher": partial}})
     assert rows["advantage"]["final_return_mean"] == pytest.approx(-1.5)
     assert rows["advantage-k10"]["final_return_mean"] == pytest.approx(-0.5)
     assert rows["advantage-k10"]["steps_to_reach_none_final"] == 100.0  # −1.0 ≥ None's −1.0
