@@ -153,7 +153,8 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
                   steps: int | None, command: str, groups: dict[str, Variant] | None = None
                   ) -> dict:
     """One env's entry: its settings, seeds, date and wall-clock, the groups without a dir yet
-    (``groups_not_trained``), and per group present (the strategies, then the variants) the
+    (``groups_not_trained``) and those whose curves end before None's (``groups_in_progress``:
+    their last eval step; no row), and per group present (the strategies, then the variants) the
     final return (mean, 95 % CI, std, per seed), the mean curve and the steps to None's final.
     Each group is read from its own dir."""
     groups = groups_of(env, {}) if groups is None else groups
@@ -161,9 +162,12 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
           if (root / env / name).is_dir()}
     none_steps, none_mean, _ = aggregate(by["none"])
     none_final = float(none_mean[-1])
-    strategies = {}
+    strategies, in_progress = {}, {}
     for s, group in by.items():
         steps_s, mean, std = aggregate(group)
+        if steps_s[-1] < none_steps[-1]:  # still training (or killed early): no row yet
+            in_progress[s] = int(steps_s[-1])
+            continue
         finals = np.array([c.returns[-1] for c in group])
         reach = steps_to_reach(steps_s, mean, none_final)
         frac = None if reach is None else reach / float(none_steps[-1])
@@ -180,6 +184,7 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
             strategies[s].update({"strategy": groups[s][0], "overrides": groups[s][1]})
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
             "groups_not_trained": [name for name in groups if name not in by],
+            "groups_in_progress": in_progress,
             "wall_clock_s": round(wall_s, 1),
             "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1),
             "date": time.strftime("%Y-%m-%d"),
@@ -225,6 +230,9 @@ def markdown(res: dict) -> str:
         if entry.get("groups_not_trained"):  # a figure still being trained: say what is missing
             lines[-1] += (f" **Not trained yet: {', '.join(entry['groups_not_trained'])}** "
                           "(the figure is incomplete).")
+        if entry.get("groups_in_progress"):
+            lines[-1] += " In progress (no row yet): " + ", ".join(
+                f"{g} at {n} env steps" for g, n in entry["groups_in_progress"].items()) + "."
     lines += ["", header, "|---|---|---|---|---|"]
     for env, entry in res["envs"].items():
         for s, r in entry["strategies"].items():

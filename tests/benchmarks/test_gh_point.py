@@ -83,6 +83,13 @@ def test_a_variant_is_its_own_row_read_from_its_own_dir(tmp_path) -> None:
     assert list(partial["strategies"]) == list(rows)  # a group without a dir: no row ...
     assert partial["groups_not_trained"] == ["air"]  # ... and named as missing
     assert "Not trained yet: air" in gh_point.markdown({"envs": {"PointReacher": partial}})
+    for seed in (0, 1):  # a group that has only its first evaluation: in progress, no row
+        _run(env / "air" / f"seed{seed}", "air", seed, [-3.0])
+    started = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd",
+                                     {**groups, "air": ("air", [])})
+    assert list(started["strategies"]) == list(rows) and started["groups_not_trained"] == []
+    assert started["groups_in_progress"] == {"air": 0}
+    assert "air at 0 env steps" in gh_point.markdown({"envs": {"PointReacher": started}})
     assert rows["advantage"]["final_return_mean"] == pytest.approx(-1.5)
     assert rows["advantage-k10"]["final_return_mean"] == pytest.approx(-0.5)
     assert rows["advantage-k10"]["steps_to_reach_none_final"] == 100.0  # −1.0 ≥ None's −1.0
