@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from taskrl.presets import PRESETS
+from taskrl.presets import PRESETS, hippo_fig2_3
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-HIERARCHICAL_ENVS = "{snakegather,antgather,hopperblock,halfcheetahblock}"
-"""What ``{env}`` stands for in the table."""
+HIERARCHICAL_ENVS = "{" + ",".join(hippo_fig2_3.ENVS) + "}"
+"""What ``{env}`` stands for in the table: the hierarchical envs' preset keys."""
 ROW_SUFFIX = "[-quick]"
 """A pattern of its own that applies to every other pattern of its row."""
 
