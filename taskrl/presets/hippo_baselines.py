@@ -26,7 +26,7 @@ MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfC
   Full budget: :data:`HIRO_STEPS` env steps (HIRO's Ant Gather), one env, one update per step.
 
 Budgets: the ``hippo-*`` presets' (:mod:`taskrl.presets.hippo_fig2_3`; ``-quick``: 8 envs × 256
-steps per iteration, 200k env steps). DIAYN's pre-training budget is not in the thesis: 500
+steps per iteration, 200k env steps, learning rate ``QUICK_LR`` for the PPO-based ones). DIAYN's pre-training budget is not in the thesis: 500
 iterations of the env's batch (``-quick``: 200k env steps). The penalty coefficient is not in the
 thesis either: :data:`VELOCITY_PENALTY` per unit of centre-of-mass speed per step.
 """
@@ -36,7 +36,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from taskrl.config import DIAYNConfig, HiPPOConfig, HIROConfig, OptionCriticConfig, RunConfig
-from taskrl.presets.hippo_fig2_3 import ENVS, QUICK_GATHER_STEPS
+from taskrl.presets.hippo_fig2_3 import ENVS, QUICK_GATHER_STEPS, QUICK_LR
 
 VELOCITY_PENALTY = 1e-3
 """Reward lost per unit of centre-of-mass speed per step in the Fig 2.6 envs (our choice)."""
@@ -95,7 +95,7 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
                  "total_steps": n_envs * horizon * iters, "eval_every": n_envs * horizon * 20,
                  "checkpoint_every": n_envs * horizon * 10},
             "-quick": {"n_envs": 8, "rollout_length": 256, "total_steps": 200_000,
-                       "eval_every": 20_480, "checkpoint_every": 40_960},
+                       "eval_every": 20_480, "checkpoint_every": 40_960, "lr": QUICK_LR},
         }
         for suffix, budget in budgets.items():
             quick = suffix == "-quick"
@@ -128,7 +128,8 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             add(replace(fine, preset=f"mlsh-finetune-{key}{suffix}", schedule="mlsh"),
                 f"Fig 2.6: MLSH schedule from the {source} skills on {env} with the velocity "
                 f"penalty, {what}")
-            oc_budget = {**budget, "rollout_length": 32 if not quick else budget["rollout_length"]}
+            oc_budget = {k: v for k, v in budget.items() if k != "lr"}  # Option-Critic keeps its own
+            oc_budget["rollout_length"] = 32 if not quick else budget["rollout_length"]
             add(OptionCriticConfig(preset=f"oc-{key}{suffix}", env=_env(env, h), **oc_budget),
                 f"Fig 2.5: Option-Critic, 6 options, on {env}, {what}")
             hiro_budget = {"total_steps": 200_000 if quick else HIRO_STEPS,

@@ -6,7 +6,8 @@ latent-dependent baseline (``hippo-nolatent-*``, Fig 2.4) and HierVPG (``hiervpg
 Original budgets (ORIGINALS.md "HiPPO"): Gather batch 1e5 env steps per iteration, horizon
 5000, 2000 iterations; Block batch 5e4, horizon 1000 (the same batches for HiPPO, 6 skills).
 ``-quick`` variants (8 envs × 256 steps per iteration, 200k env steps, 500-step Gather
-episodes) fit this 2-core machine.
+episodes) fit this 2-core machine; they keep the thesis' γ, λ, clip and epochs but take the
+learning rate :data:`QUICK_LR` (the thesis' 3e-3 belongs to its 5e4–1e5-step batches).
 """
 
 from __future__ import annotations
@@ -22,6 +23,14 @@ ENVS = {
     "halfcheetahblock": ("HalfCheetahBlock", 50, 1000, 2000),
 }
 QUICK_GATHER_STEPS = 500
+
+QUICK_LR = 3e-4
+"""Learning rate of the ``-quick`` PPO / HiPPO / DIAYN presets (our choice, SB3's PPO default
+for its 2048-step batches). At the quick batch of 2048 env steps (40 Adam steps per iteration)
+the thesis' 3e-3 does not optimise: on HalfCheetah Block (seed 0, 600k env steps) flat PPO ran
+at clip fractions 0.6–0.85 and approximate KL up to 0.6 per iteration and HiPPO's skills at
+0.5–0.8, HiPPO's deterministic evaluation ended at 0.0; at 3e-4 the clip fractions are
+0.2–0.4 (KL ≈ 0.005) and HiPPO's evaluation reached 2.5 walls."""
 
 #: HiPPO variants: preset prefix → (HiPPOConfig overrides, description)
 HIPPO_VARIANTS: dict[str, tuple[dict, str]] = {
@@ -42,7 +51,7 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
                          total_steps=n_envs * horizon * iters, eval_every=n_envs * horizon * 20,
                          checkpoint_every=n_envs * horizon * 10)
         quick = PPOConfig(env=env + quick_opt, n_envs=8, rollout_length=256, total_steps=200_000,
-                          eval_every=20_480, checkpoint_every=40_960)
+                          eval_every=20_480, checkpoint_every=40_960, lr=QUICK_LR)
         for variant, repeat in (("ppo", 1), ("ppo-repeat", 10)):
             what = "flat PPO" if repeat == 1 else "PPO with action repeat 10"
             name = f"{variant}-{key}"
@@ -51,7 +60,7 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             out[name + "-quick"] = (replace(quick, preset=name + "-quick", action_repeat=repeat),
                                     f"{what} on {env}, 200k env steps (fits this machine)")
         shared = ("env", "n_envs", "rollout_length", "total_steps", "eval_every",
-                  "checkpoint_every")
+                  "checkpoint_every", "lr")
         for prefix, (overrides, what) in HIPPO_VARIANTS.items():
             name = f"{prefix}-{key}"
             for suffix, base, budget in (("", full, "original budget"),

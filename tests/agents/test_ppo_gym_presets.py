@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from taskrl.presets import PRESETS, get_preset
+from taskrl.presets.hippo_fig2_3 import QUICK_LR
 from taskrl.presets.ppo_gym import GYM_ENVS
 from taskrl.run import Run, read_metrics
 
@@ -30,10 +31,15 @@ def test_gym_presets_registered_with_the_standard_settings() -> None:
         assert c.scale_advantages and c.minibatch_advantage_norm
         assert c.normalize_obs and c.ortho_init
         assert (c.entropy_coef, c.value_coef, c.max_grad_norm) == (0.0, 0.5, 0.5)
-    # the thesis settings stay on the HiPPO-chapter presets
-    thesis = get_preset("ppo-hopperblock-quick")
+    # the thesis settings stay on the HiPPO-chapter presets; the -quick ones (2048-step
+    # batches, not the thesis' 5e4) take only a smaller learning rate
+    thesis = get_preset("ppo-hopperblock")
     assert (thesis.gamma, thesis.gae_lambda, thesis.lr, thesis.clip_eps) == (0.999, 1.0, 3e-3, 0.1)
     assert thesis.minibatch_size is None and not thesis.ortho_init
+    quick = get_preset("ppo-hopperblock-quick")
+    assert (quick.gamma, quick.gae_lambda, quick.lr, quick.clip_eps) == (0.999, 1.0, QUICK_LR, 0.1)
+    for name in ("hippo-hopperblock", "diayn-antgather", "mlsh-snakegather"):
+        assert get_preset(name).lr == 3e-3 and get_preset(name + "-quick").lr == QUICK_LR
 
 
 @pytest.mark.parametrize("name", [  # two in the inner loop, the others with the slow tests
