@@ -14,9 +14,11 @@ centre-of-mass velocity penalty (the Fig 2.6 env, :mod:`taskrl.presets.hippo_bas
 Writes ``benchmarks/results/hippo_compare.{json,md}`` (``--quick``: ``hippo_compare_quick``, a
 few thousand steps and one seed: a check that the pipeline runs, not a result). The JSON gives
 per method ``final_return`` (mean ± std over seeds of the last evaluation, deterministic policy),
-``start_return`` (the evaluation at step 0) and, for the HiPPO methods,
+``start_return`` (the evaluation at step 0), ``final_train_return`` (the stochastic policy's
+training episodes in the last 10 % of the run: on the sparse Block envs the deterministic
+evaluation can read 0 while training episodes clear walls) and, for the HiPPO methods,
 ``hippo_improvement_over_start`` (final − start per seed, mean ± std: the evidence that it
-learned).
+learned); the eval curves per method (mean ± std) in ``results/hippo_compare/<env>.png``.
 
     python benchmarks/hippo_compare.py --quick
     python benchmarks/hippo_compare.py --env hopperblock --steps 2000000 --seeds 3 --jobs 2
@@ -33,10 +35,11 @@ import numpy as np
 
 from taskrl.presets import get_preset
 from taskrl.presets.hippo_baselines import penalised
+from taskrl.report import write_report
 from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import write_results
+from _results import RESULTS_DIR, write_results
 from _runs import run_queue, train_command
 
 METHODS = {
@@ -47,6 +50,8 @@ METHODS = {
     "oc": ("oc-{env}-quick", "Option-Critic"),
 }
 HIPPO_METHODS = ("hippo-finetune", "hippo-fixedskills", "hippo-scratch")
+TRAIN_TAIL = 0.1
+"""Share of the run (by env steps) whose training episodes make the final train return."""
 
 
 def eval_returns(run_dir: Path) -> tuple[list[int], list[float]]:
@@ -107,34 +112,67 @@ def main() -> None:
                                       run_dir))
     run_queue(todo, args.jobs)
     cmd = " ".join(["python benchmarks/hippo_compare.py", *sys.argv[1:]])
-    res: dict = {"env": env, "seeds": args.seeds, "env_steps": args.steps,
-                 "pretrain_env_steps": args.pretrain_steps, "quick": args.quick,
-                 "runs_trained_by_this_invocation": len(pre) + len(todo),
-                 "wall_clock_s_of_this_invocation": round(time.time() - t0, 1),
-                 "command": cmd, "methods": {}}
+    res, lines = summarise(root, methods, args.seeds, args.env)
+    res = {"env": env, "seeds": args.seeds, "env_steps": args.steps,
+           "pretrain_env_steps": args.pretrain_steps, "quick": args.quick,
+           "runs_trained_by_this_invocation": len(pre) + len(todo),
+           "wall_clock_s_of_this_invocation": round(time.time() - t0, 1),
+           "command": cmd, **res}
     lines = [(f"`{cmd}`: {env}, {args.seeds} seed(s), {args.steps} env steps per method "
-              f"after {args.pretrain_steps} DIAYN steps. Eval = deterministic policy."), "",
-             "| method | final eval return (mean ± std) | eval at step 0 | final − start |",
-             "|---|---|---|---|"]
+              f"after {args.pretrain_steps} DIAYN steps. Eval = deterministic policy; train = "
+              f"the stochastic policy's episodes, mean of the last {TRAIN_TAIL:.0%} of "
+              f"training."), "", *lines]
+    write_results(name, res, lines)
+    write_report([root / m for m in methods], RESULTS_DIR / name)
+    print("\n".join(lines))
+
+
+def _mean_std(x: np.ndarray) -> dict[str, float]:
+    return {"mean": float(x.mean()), "std": float(x.std())}
+
+
+def final_train_return(run_dir: Path) -> float:
+    """Mean return of the training episodes (stochastic policy) logged in the last
+    :data:`TRAIN_TAIL` of the run's env steps; NaN if none ended there."""
+    rows = [r for r in read_metrics(run_dir) if "train_return" in r]
+    if not rows:
+        return float("nan")
+    last = max(int(r["env_steps"]) for r in read_metrics(run_dir))
+    tail = [float(r["train_return"]) for r in rows if r["env_steps"] >= (1 - TRAIN_TAIL) * last]
+    return float(np.mean(tail)) if tail else float("nan")
+
+
+def summarise(root: Path, methods: list[str], seeds: int, env_key: str) -> tuple[dict, list[str]]:
+    """Per method: final and step-0 deterministic eval returns (mean ± std over seeds, per seed),
+    the final train return, the eval curves, and for the HiPPO methods
+    ``hippo_improvement_over_start`` (final − step-0 eval per seed, mean ± std)."""
+    lines = [("| method | final eval return (mean ± std) | eval at step 0 | final − start | "
+              "final train return (mean ± std) |"), "|---|---|---|---|---|"]
+    out: dict = {"methods": {}}
     for m in methods:
-        runs = [root / m / f"seed{s}" for s in range(args.seeds)]
-        curves = [eval_returns(r) for r in runs]
+        runs = [root / m / f"seed{s}" for s in range(seeds)]
+        curves = [eval_returns(r) if (r / "metrics.jsonl").exists() else ([], []) for r in runs]
+        for r, c in zip(runs, curves, strict=True):
+            if not c[1]:
+                raise SystemExit(f"{r} has no evaluation yet: train it (run this script again)")
         final = np.array([c[1][-1] for c in curves])
         start = np.array([c[1][0] for c in curves])
-        entry = {"description": METHODS[m][1], "preset": METHODS[m][0].format(env=args.env),
-                 "final_return": {"mean": float(final.mean()), "std": float(final.std())},
-                 "final_return_per_seed": final.tolist(),
-                 "start_return": {"mean": float(start.mean()), "std": float(start.std())},
-                 "eval_curves": [{"env_steps": c[0], "eval_return": c[1]} for c in curves]}
+        train = np.array([final_train_return(r) for r in runs])
         gain = final - start
+        entry = {"description": METHODS[m][1], "preset": METHODS[m][0].format(env=env_key),
+                 "final_return": _mean_std(final), "final_return_per_seed": final.tolist(),
+                 "final_env_steps": [c[0][-1] for c in curves],
+                 "start_return": _mean_std(start),
+                 "final_train_return": _mean_std(train),
+                 "final_train_return_per_seed": train.tolist(),
+                 "eval_curves": [{"env_steps": c[0], "eval_return": c[1]} for c in curves]}
         if m in HIPPO_METHODS:
-            entry["hippo_improvement_over_start"] = {"mean": float(gain.mean()),
-                                                     "std": float(gain.std())}
-        res["methods"][m] = entry
+            entry["hippo_improvement_over_start"] = _mean_std(gain)
+        out["methods"][m] = entry
         lines.append(f"| {METHODS[m][1]} (`{m}`) | {final.mean():.2f} ± {final.std():.2f} | "
-                     f"{start.mean():.2f} | {gain.mean():+.2f} ± {gain.std():.2f} |")
-    write_results(name, res, lines)
-    print("\n".join(lines))
+                     f"{start.mean():.2f} | {gain.mean():+.2f} ± {gain.std():.2f} | "
+                     f"{train.mean():.2f} ± {train.std():.2f} |")
+    return out, lines
 
 
 if __name__ == "__main__":
