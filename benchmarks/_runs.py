@@ -15,9 +15,18 @@ def train_command(preset: str, seed: int, overrides: Sequence[str], run_dir: Pat
     return Trial(run_dir=Path(run_dir), preset=preset, overrides=(f"seed={seed}", *overrides))
 
 
-def resume_command(run_dir: Path) -> Trial:
-    """A ``taskrl resume RUN_DIR`` trial."""
-    return Trial(run_dir=Path(run_dir), resume=True)
+def resume_command(run_dir: Path, total_steps: int | None = None) -> Trial:
+    """A ``taskrl resume RUN_DIR [total_steps=N]`` trial."""
+    extra = () if total_steps is None else (f"total_steps={total_steps}",)
+    return Trial(run_dir=Path(run_dir), resume=True, overrides=extra)
+
+
+def needs_steps(run_dir: Path, steps: int) -> bool:
+    """A started run (it has a checkpoint) whose metrics end before ``steps``."""
+    from taskrl.run import read_metrics
+
+    rows = read_metrics(run_dir) if (run_dir / "checkpoints").exists() else []
+    return bool(rows) and rows[-1]["env_steps"] < steps
 
 
 def run_queue(trials: Sequence[Trial], jobs: int, backend: str = "local") -> None:
@@ -31,4 +40,4 @@ def run_queue(trials: Sequence[Trial], jobs: int, backend: str = "local") -> Non
         raise SystemExit(f"run failed: {failed[0].trial.name} ({failed[0].error})")
 
 
-__all__ = ["Trial", "resume_command", "run_queue", "train_command"]
+__all__ = ["Trial", "needs_steps", "resume_command", "run_queue", "train_command"]

@@ -22,6 +22,7 @@ learned); the eval curves per method (mean ± std) in ``results/hippo_compare/<e
 
     python benchmarks/hippo_compare.py --quick
     python benchmarks/hippo_compare.py --env hopperblock --steps 2000000 --seeds 3 --jobs 2
+    python benchmarks/hippo_compare.py --env halfcheetahblock --steps 2000000 --extend  # on to 2M
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR, write_results
-from _runs import run_queue, train_command
+from _runs import needs_steps, resume_command, run_queue, train_command
 
 METHODS = {
     "hippo-finetune": ("hippo-finetune-{env}-quick", "HiPPO fine-tuning DIAYN skills"),
@@ -72,6 +73,9 @@ def main() -> None:
     p.add_argument("--quick", action="store_true",
                    help="4096 steps, 1 seed, 100-step episodes: does the pipeline run?")
     p.add_argument("--root", default=None)
+    p.add_argument("--extend", action="store_true",
+                   help=("resume started runs that end before --steps (killed, or trained to a "
+                         "smaller --steps) on to --steps; their eval_every stays the first one's"))
     args = p.parse_args()
     if args.quick:
         args.steps, args.pretrain_steps, args.seeds = 4096, 4096, 1
@@ -110,6 +114,9 @@ def main() -> None:
                 extra.append(f"skills_from={root / 'diayn' / f'seed{s}'}")
             todo.append(train_command(METHODS[m][0].format(env=args.env), s, [*common, *extra],
                                       run_dir))
+    if args.extend:
+        todo += [resume_command(d, args.steps) for s in range(args.seeds) for m in methods
+                 if needs_steps(d := root / m / f"seed{s}", args.steps)]
     run_queue(todo, args.jobs)
     cmd = " ".join(["python benchmarks/hippo_compare.py", *sys.argv[1:]])
     res, lines = summarise(root, methods, args.seeds, args.env)

@@ -32,7 +32,7 @@ from taskrl.run import read_metrics
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
 from _results import write_results
-from _runs import resume_command, run_queue, train_command
+from _runs import needs_steps, resume_command, run_queue, train_command
 
 PRESETS = ("ml10-demo-quick", "ml10-rewards-quick")
 
@@ -57,19 +57,6 @@ def _train_trial_success(run_dir: Path, end: int) -> float:
     tail = rows[len(rows) * 3 // 4:]
     n = sum(r["episodes"] for r in tail)
     return float(sum(r["trial_success"] * r["episodes"] for r in tail) / n) if n else float("nan")
-
-
-def _extend_config(run_dir: Path, steps: int) -> bool:
-    """A run that has not reached ``steps``: set its ``total_steps`` to ``steps`` (same
-    schedule otherwise) and return True (it is then resumed from its newest checkpoint)."""
-    import yaml
-
-    if read_metrics(run_dir)[-1]["env_steps"] >= steps:
-        return False
-    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    cfg["total_steps"] = steps
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    return True
 
 
 def summarize_preset(run_dirs: list[Path], steps: int) -> dict:
@@ -151,12 +138,9 @@ def main() -> None:
     todo = [train_command(preset, s, overrides, root / preset / f"seed{s}")
             for s in range(args.seeds) for preset in PRESETS
             if not (root / preset / f"seed{s}" / "checkpoints").exists()]
-    if args.extend:  # finished shorter runs: raise total_steps and resume (resume is exact)
-        for s in range(args.seeds):
-            for preset in PRESETS:
-                d = root / preset / f"seed{s}"
-                if (d / "checkpoints").exists() and _extend_config(d, args.steps):
-                    todo.append(resume_command(d))
+    if args.extend:  # finished shorter runs: resume them with the larger budget (exact)
+        todo += [resume_command(d, args.steps) for s in range(args.seeds) for preset in PRESETS
+                 if needs_steps(d := root / preset / f"seed{s}", args.steps)]
     run_queue(todo, args.jobs)
     res: dict = {
         "benchmark": "ML10 (Meta-World v3 reward functions), 3 trials per episode",

@@ -69,7 +69,14 @@ def _print_notes(run) -> None:
 def _cmd_resume(args: argparse.Namespace) -> int:
     from taskrl.run import Run
 
-    run = Run.resume(Path(args.run_dir))
+    total_steps = None
+    for item in args.overrides:
+        key, _, raw = item.partition("=")
+        if key != "total_steps" or not raw.strip().isdigit():
+            raise TaskRLError(f"resume takes only total_steps=N (a new budget), not {item!r}: "
+                              "the other settings are the run's; start a new run to change them")
+        total_steps = int(raw)
+    run = Run.resume(Path(args.run_dir), total_steps=total_steps)
     _print_notes(run)
     print(f"resuming {run.run_dir} at env step {run.trainer.env_steps}", file=sys.stderr)
     _announce(run.train(progress=not args.no_progress))
@@ -236,8 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(fn=_cmd_train)
 
-    r = sub.add_parser("resume", help="resume a run from its latest checkpoint")
+    r = sub.add_parser("resume", help="resume a run from its latest checkpoint; total_steps=N "
+                       "trains a run on to a new budget")
     r.add_argument("run_dir")
+    r.add_argument("overrides", nargs="*", metavar="total_steps=N")
     r.add_argument("--no-progress", action="store_true")
     r.set_defaults(fn=_cmd_resume)
 

@@ -16,7 +16,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -182,8 +182,13 @@ class Run:
         return run
 
     @classmethod
-    def resume(cls, run_dir: Path) -> Run:
+    def resume(cls, run_dir: Path, total_steps: int | None = None) -> Run:
         """Reopen ``run_dir`` at its newest good checkpoint (from scratch if it has none).
+
+        ``total_steps``: a new budget (a finished run trains on to it; no trainer reads the
+        budget, so the run continues as one started with it would, except for the evaluation
+        and checkpoint every run makes at its last step). It is written to ``config.yaml``;
+        one below the checkpoint's step is a one-line :class:`TaskRLError`.
 
         Every checkpoint is verified against the trainer's state before use
         (:func:`~taskrl.checkpoint.verify_checkpoint`); damaged ones newer than the one used
@@ -198,6 +203,8 @@ class Run:
             logs = {p: _read_jsonl(p) for p in (run.metrics_path, run.evals_path)}
             run._restore(write=True)
             steps = run.trainer.env_steps
+            if total_steps is not None and total_steps != config.total_steps:
+                run._set_total_steps(total_steps)
             fresh = steps == 0 and not [r for r in logs[run.metrics_path][0]
                                         if r["env_steps"] == 0]
             for path, (rows, torn) in logs.items():
@@ -212,6 +219,18 @@ class Run:
             _close(run.trainer)
             raise
         return run
+
+    def _set_total_steps(self, total_steps: int) -> None:
+        steps = self.trainer.env_steps
+        if isinstance(total_steps, bool) or not isinstance(total_steps, int) or total_steps < 1:
+            raise TaskRLError(f"total_steps={total_steps!r} is not a positive integer")
+        if total_steps < steps:
+            raise TaskRLError(f"{self.run_dir} is at env step {steps}; total_steps={total_steps} "
+                              f"would end before it: give at least {steps}")
+        self.config = replace(self.config, total_steps=total_steps).validate()
+        write_atomic(self.run_dir / "config.yaml", yaml.safe_dump(self.config.to_dict(),
+                                                                  sort_keys=False))
+        self.notes.append(f"total_steps set to {total_steps} in config.yaml")
 
     def _restore(self, write: bool) -> None:
         """Load the newest checkpoint that fits the trainer (module docstring of

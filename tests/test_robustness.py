@@ -134,6 +134,12 @@ def test_issue_cases_fail_before_any_file_is_written(tmp_path, preset, override,
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("override", ["lr=0.1", "total_steps=1e6", "total_steps"])
+def test_resume_takes_only_a_new_budget(tmp_path, override) -> None:
+    code, _, err = cli("resume", str(tmp_path / "r"), override)
+    assert "resume takes only total_steps=N" in assert_one_line_error(code, err)
+
+
 def test_run_dir_naming_a_file_is_refused(tmp_path) -> None:
     (tmp_path / "f").write_text("mine")
     code, _, err = cli("train", "quickstart", "--run-dir", str(tmp_path / "f"))

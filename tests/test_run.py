@@ -107,6 +107,25 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path: Path) -> None:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def test_resume_with_a_larger_budget_continues_as_the_longer_run(tmp_path: Path) -> None:
+    long = Run.create(_tiny_config(total_steps=300), tmp_path / "long")
+    long.train(progress=False)
+    short = Run.create(_tiny_config(total_steps=200), tmp_path / "short")
+    short.train(progress=False)
+    with pytest.raises(TaskRLError, match="at env step 200; total_steps=100 would end before"):
+        Run.resume(tmp_path / "short", total_steps=100)
+    extended = Run.resume(tmp_path / "short", total_steps=300)
+    assert extended.notes == ["total_steps set to 300 in config.yaml"]
+    extended.train(progress=False)
+    assert Run.resume(tmp_path / "short").config.total_steps == 300  # written to config.yaml
+    # 200 is on the eval / checkpoint grid here, so the rows are the longer run's exactly
+    assert _comparable(read_metrics(tmp_path / "short")) == _comparable(read_metrics(long.run_dir))
+    a, _ = load_checkpoint(list_checkpoints(long.ckpt_dir)[-1])
+    b, _ = load_checkpoint(list_checkpoints(tmp_path / "short" / "checkpoints")[-1])
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 def test_checkpoint_holds_no_pickle_and_full_state(tmp_path: Path) -> None:
     run = Run.create(_tiny_config(total_steps=200), tmp_path / "r")
     run.train(progress=False)

@@ -44,7 +44,8 @@ class Trial:
     """One run of a sweep.
 
     ``preset`` + ``overrides`` (``key=value`` strings, the seed among them) train a new run in
-    ``run_dir``; ``resume=True`` continues the run already in ``run_dir`` instead. ``command``
+    ``run_dir``; ``resume=True`` continues the run already in ``run_dir`` instead (its
+    ``overrides`` may only be ``total_steps=N``, a new budget: ``taskrl resume``). ``command``
     replaces the taskrl command entirely (a benchmark's peer learner, e.g. Stable-Baselines3),
     still with ``run_dir`` as the place its results go. ``log`` receives the trial's stdout and
     stderr (None: stdout is discarded, stderr goes to the caller's stderr). ``name`` identifies
@@ -74,7 +75,8 @@ class Trial:
         if self.command is not None:
             return list(self.command)
         if self.resume:
-            return [python, "-m", "taskrl.cli", "resume", str(self.run_dir), "--no-progress"]
+            return [python, "-m", "taskrl.cli", "resume", str(self.run_dir), *self.overrides,
+                    "--no-progress"]
         return [python, "-m", "taskrl.cli", "train", str(self.preset), *self.overrides,
                 "--run-dir", str(self.run_dir), "--no-progress"]
 

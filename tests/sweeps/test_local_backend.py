@@ -46,6 +46,8 @@ def test_trial_command_lines(tmp_path: Path) -> None:
                             "total_steps=10", "--run-dir", str(tmp_path / "a"), "--no-progress"]
     assert Trial(tmp_path / "a", resume=True).argv("py") == [
         "py", "-m", "taskrl.cli", "resume", str(tmp_path / "a"), "--no-progress"]
+    assert Trial(tmp_path / "a", resume=True, overrides=["total_steps=20"]).argv("py") == [
+        "py", "-m", "taskrl.cli", "resume", str(tmp_path / "a"), "total_steps=20", "--no-progress"]
     assert Trial(tmp_path / "a", command=("echo", "x")).argv() == ["echo", "x"]
     with pytest.raises(TaskRLError, match="give a preset"):
         Trial(tmp_path / "a")
