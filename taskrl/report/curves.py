@@ -3,7 +3,7 @@
 A curve's *label* is its relabeler (its preset for runs without one), plus ``key=value`` for
 every config key that differs between the runs of that relabeler in the same env family (a
 ``--grid`` axis or an ablation, e.g. ``advantage n_candidates=10``), so variants are never
-averaged together; the seed never counts.
+averaged together; the seed never counts (nor a per-seed path such as ``skills_from=.../seed<k>``).
 """
 
 from __future__ import annotations
@@ -39,11 +39,28 @@ IGNORED_KEYS = frozenset({"seed", "preset", "run_dir"})
 """Config keys that never name a variant: every seed differs in them, and the preset is the
 base of the label where it is one."""
 
+PER_SEED_PATH_KEYS = frozenset({"skills_from"})
+"""Config keys holding a path that may name one run per seed (``.../seed<k>``, as
+``benchmarks/hippo_compare.py`` fine-tunes each seed's own pretrained skills): a last path
+component ``seed<k>`` does not make a variant."""
+
 
 def _fmt_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return ",".join(map(str, v))
     return str(v)
+
+
+def _variant_value(key: str, value: Any) -> Any:
+    """``value`` as it names a variant (:data:`PER_SEED_PATH_KEYS`: ``.../seed<k>`` →
+    ``.../seed*``)."""
+    if key in PER_SEED_PATH_KEYS and isinstance(value, str):
+        return re.sub(r"(^|/)seed\d+/?$", r"\1seed*", value)
+    return value
+
+
+def _variant_key(key: str, value: Any) -> str:
+    return json.dumps(_variant_value(key, value), sort_keys=True, default=str)
 
 
 def variant_labels(curves: Sequence[RunCurve], base: Callable[[RunCurve], str],
@@ -58,10 +75,10 @@ def variant_labels(curves: Sequence[RunCurve], base: Callable[[RunCurve], str],
     for members in groups.values():
         keys = sorted({k for c in members for k in c.config} - IGNORED_KEYS)
         varying = [k for k in keys
-                   if len({json.dumps(c.config.get(k), sort_keys=True, default=str)
-                           for c in members}) > 1]
+                   if len({_variant_key(k, c.config.get(k)) for c in members}) > 1]
         for c in members:
-            extra = " ".join(f"{k}={_fmt_value(c.config.get(k))}" for k in varying)
+            extra = " ".join(f"{k}={_fmt_value(_variant_value(k, c.config.get(k)))}"
+                             for k in varying)
             out[c.run_dir] = f"{base(c)} {extra}".strip()
     return out
 

@@ -63,6 +63,30 @@ def test_variants_of_a_relabeler_are_separate_lines(tmp_path: Path) -> None:
     assert "| PointReacher | advantage n_candidates=100 | 2 | 100 | 3.000 ± 0.000 |" in table
 
 
+def test_per_seed_skill_sources_are_one_variant(tmp_path: Path) -> None:
+    # hippo_compare fine-tunes each seed's own pretrained skills: one line, not one per seed;
+    # skills from another source are still a variant
+    def run(name: str, seed: int, source: str) -> None:
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.yaml").write_text(yaml.safe_dump(
+            {"algo": "hippo", "env": "HopperBlock", "preset": "hippo-ft", "seed": seed,
+             "skills_from": source}))
+        (d / "metrics.jsonl").write_text(json.dumps({"env_steps": 0, "eval_return": 0.0}) + "\n")
+
+    run("ft0", 0, "/runs/diayn/seed0")
+    run("ft1", 1, "/runs/diayn/seed1")
+    run("ft_snn", 0, "/runs/snn/seed0")
+    labels = sorted(c.label for c in load_curves(find_run_dirs([tmp_path])))
+    assert labels == ["hippo-ft skills_from=/runs/diayn/seed*",
+                      "hippo-ft skills_from=/runs/diayn/seed*",
+                      "hippo-ft skills_from=/runs/snn/seed*"]  # another source: a variant
+    (tmp_path / "ft_snn" / "config.yaml").unlink()
+    (tmp_path / "ft_snn" / "metrics.jsonl").unlink()
+    (tmp_path / "ft_snn").rmdir()
+    assert {c.label for c in load_curves(find_run_dirs([tmp_path]))} == {"hippo-ft"}
+
+
 def test_aggregate_stops_at_the_shortest_run(tmp_path: Path) -> None:
     _fake_run(tmp_path / "a", "air", 0, [0.0, 1.0, 2.0, 3.0])
     _fake_run(tmp_path / "b", "air", 1, [0.0, 1.0])
