@@ -21,8 +21,9 @@ evaluation can read 0 while training episodes clear walls) and, for the HiPPO me
 learned); the eval curves per method (mean ± std) in ``results/hippo_compare/<env>.png``.
 
     python benchmarks/hippo_compare.py --quick
-    python benchmarks/hippo_compare.py --env hopperblock --steps 2000000 --seeds 3 --jobs 2
-    python benchmarks/hippo_compare.py --env halfcheetahblock --steps 2000000 --extend  # on to 2M
+    python benchmarks/hippo_compare.py  # HalfCheetah Block, 2M steps, 3 seeds: ≈ 70 min
+    python benchmarks/hippo_compare.py --steps 4000000 --extend  # the same runs on to 4M
+    python benchmarks/hippo_compare.py --env hopperblock
 """
 
 from __future__ import annotations
@@ -62,10 +63,10 @@ def eval_returns(run_dir: Path) -> tuple[list[int], list[float]]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--env", default="hopperblock",
+    p.add_argument("--env", default="halfcheetahblock",
                    choices=["hopperblock", "halfcheetahblock", "antgather", "snakegather"])
     p.add_argument("--steps", type=int, default=2_000_000, help="env steps per method")
-    p.add_argument("--pretrain-steps", type=int, default=1_000_000, help="DIAYN env steps")
+    p.add_argument("--pretrain-steps", type=int, default=500_000, help="DIAYN env steps")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--workers", type=int, default=0, help="sampler worker processes per run")
