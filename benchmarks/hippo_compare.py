@@ -9,7 +9,9 @@ centre-of-mass velocity penalty (the Fig 2.6 env, :mod:`taskrl.presets.hippo_bas
 * ``hippo-fixedskills``: a PPO manager over the same skills held fixed;
 * ``hippo-scratch``: HiPPO from random skills (``hippo-<env>-quick`` on the same env);
 * ``ppo``: flat PPO (``ppo-<env>-quick``, same env);
-* ``oc``: Option-Critic (``oc-<env>-quick``, same env).
+* ``oc``: Option-Critic (``oc-<env>-quick``, same env);
+* ``mlsh-finetune``: MLSH's schedule from the seed's DIAYN skills (``mlsh-finetune-<env>-quick``:
+  a new wall layout and a fresh manager every 60 iterations, 20 of them manager-only).
 
 Writes ``benchmarks/results/hippo_compare.{json,md}`` (``--quick``: ``hippo_compare_quick``, a
 few thousand steps and one seed: a check that the pipeline runs, not a result). The JSON gives
@@ -50,7 +52,10 @@ METHODS = {
     "hippo-scratch": ("hippo-{env}-quick", "HiPPO from scratch"),
     "ppo": ("ppo-{env}-quick", "flat PPO"),
     "oc": ("oc-{env}-quick", "Option-Critic"),
+    "mlsh-finetune": ("mlsh-finetune-{env}-quick", "MLSH schedule from the DIAYN skills"),
 }
+PRETRAINED = ("hippo-finetune", "hippo-fixedskills", "mlsh-finetune")
+"""Methods that start from the seed's DIAYN skills."""
 HIPPO_METHODS = ("hippo-finetune", "hippo-fixedskills", "hippo-scratch")
 TRAIN_TAIL = 0.1
 """Share of the run (by env steps) whose training episodes make the final train return."""
@@ -111,7 +116,7 @@ def main() -> None:
             if (run_dir / "checkpoints").exists():
                 continue
             extra = [f"env={env}"]
-            if m in ("hippo-finetune", "hippo-fixedskills"):
+            if m in PRETRAINED:
                 extra.append(f"skills_from={root / 'diayn' / f'seed{s}'}")
             todo.append(train_command(METHODS[m][0].format(env=args.env), s, [*common, *extra],
                                       run_dir))
