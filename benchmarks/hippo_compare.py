@@ -23,7 +23,7 @@ evaluation can read 0 while training episodes clear walls) and, for the HiPPO me
 learned); the eval curves per method (mean ± std) in ``results/hippo_compare/<env>.png``.
 
     python benchmarks/hippo_compare.py --quick
-    python benchmarks/hippo_compare.py  # HalfCheetah Block, 2M steps, 3 seeds: ≈ 70 min
+    python benchmarks/hippo_compare.py  # HalfCheetah Block, 2M steps, 3 seeds: ≈ 90 min
     python benchmarks/hippo_compare.py --steps 4000000 --extend  # the same runs on to 4M
     python benchmarks/hippo_compare.py --env hopperblock
 """
