@@ -147,11 +147,10 @@ def _mean_std(x: np.ndarray) -> dict[str, float]:
 def final_train_return(run_dir: Path) -> float:
     """Mean return of the training episodes (stochastic policy) logged in the last
     :data:`TRAIN_TAIL` of the run's env steps; NaN if none ended there."""
-    rows = [r for r in read_metrics(run_dir) if "train_return" in r]
-    if not rows:
-        return float("nan")
-    last = max(int(r["env_steps"]) for r in read_metrics(run_dir))
-    tail = [float(r["train_return"]) for r in rows if r["env_steps"] >= (1 - TRAIN_TAIL) * last]
+    metrics = read_metrics(run_dir)
+    last = max((int(r["env_steps"]) for r in metrics), default=0)
+    tail = [float(r["train_return"]) for r in metrics
+            if "train_return" in r and r["env_steps"] >= (1 - TRAIN_TAIL) * last]
     return float(np.mean(tail)) if tail else float("nan")
 
 

@@ -26,8 +26,9 @@ MLSH, Option-Critic and HIRO on Snake Gather, Ant Gather, Hopper Block and HalfC
   Full budget: :data:`HIRO_STEPS` env steps (HIRO's Ant Gather), one env, one update per step.
 
 Budgets: the ``hippo-*`` presets' (:mod:`taskrl.presets.hippo_fig2_3`; ``-quick``: 8 envs × 256
-steps per iteration, 200k env steps, learning rate ``QUICK_LR`` for the PPO-based ones). DIAYN's pre-training budget is not in the thesis: 500
-iterations of the env's batch (``-quick``: 200k env steps). The penalty coefficient is not in the
+steps per iteration, 200k env steps, learning rate ``QUICK_LR`` for the PPO-based ones).
+DIAYN's pre-training budget is not in the thesis: 500 iterations of the env's batch
+(``-quick``: 200k env steps). The penalty coefficient is not in the
 thesis either: :data:`VELOCITY_PENALTY` per unit of centre-of-mass speed per step.
 """
 
@@ -128,8 +129,10 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
             add(replace(fine, preset=f"mlsh-finetune-{key}{suffix}", schedule="mlsh"),
                 f"Fig 2.6: MLSH schedule from the {source} skills on {env} with the velocity "
                 f"penalty, {what}")
-            oc_budget = {k: v for k, v in budget.items() if k != "lr"}  # Option-Critic keeps its own
-            oc_budget["rollout_length"] = 32 if not quick else budget["rollout_length"]
+            # Option-Critic keeps its own learning rate; full budget: 32-step rollouts
+            oc_budget = {k: v for k, v in budget.items() if k != "lr"}
+            if not quick:
+                oc_budget["rollout_length"] = 32
             add(OptionCriticConfig(preset=f"oc-{key}{suffix}", env=_env(env, h), **oc_budget),
                 f"Fig 2.5: Option-Critic, 6 options, on {env}, {what}")
             hiro_budget = {"total_steps": 200_000 if quick else HIRO_STEPS,

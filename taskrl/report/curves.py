@@ -3,7 +3,8 @@
 A curve's *label* is its relabeler (its preset for runs without one), plus ``key=value`` for
 every config key that differs between the runs of that relabeler in the same env family (a
 ``--grid`` axis or an ablation, e.g. ``advantage n_candidates=10``), so variants are never
-averaged together; the seed never counts (nor a per-seed path such as ``skills_from=.../seed<k>``).
+averaged together; the seed never counts, nor a per-seed path such as
+``skills_from=.../seed<k>``.
 """
 
 from __future__ import annotations
