@@ -11,8 +11,10 @@ Writes ``benchmarks/results/gh_point.json`` (per env and strategy ``final_return
 ``final_return_ci95`` — a Student-t 95 % interval over seeds — and
 ``steps_fraction_to_none_final``: the eval step at which the strategy's mean curve first reaches
 None's final mean, over None's final step), ``gh_point.md`` and one learning-curve PNG per env
-under ``benchmarks/results/gh_point/``. Groups already trained are resumed or skipped, so a
-killed invocation continues where it stopped. ``--envs PointTrajectory`` runs one env: its entry
+under ``benchmarks/results/gh_point/`` (drawn from the JSON). Groups already trained are resumed
+or skipped, so a killed invocation continues where it stopped; a group whose run dirs are not on
+this machine (they are not in git) keeps its row of the results file, marked with that entry's
+date, where that entry has the same settings and seeds. ``--envs PointTrajectory`` runs one env: its entry
 in the JSON is replaced and the other env's entry is kept, each entry with its own settings,
 seeds, date and wall-clock.
 
@@ -48,7 +50,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+from taskrl.report import aggregate, find_run_dirs, load_curves
 from taskrl.run import read_metrics
 from taskrl.trainers.hindsight_vectorized import AXIS_FILE, run_vectorized
 
@@ -149,27 +151,55 @@ def group_train_s(group_dir: Path) -> float:
     return float(shared + sum(r.get("time/relabel_s", 0.0) for rs in rows.values() for r in rs))
 
 
+def kept_rows(previous_entry: dict | None, seeds: int, settings: list[str]) -> dict[str, dict]:
+    """Rows of the results file's entry for this env that may stand in for groups whose run dirs
+    are not on this machine (a new machine; the run dirs are not in git): only when that entry
+    was trained at the same settings and seed count, each row marked with the entry's date."""
+    if not previous_entry or previous_entry.get("seeds") != seeds \
+            or previous_entry.get("settings") != settings:
+        return {}
+    date = previous_entry.get("date")
+    return {name: {**row, "kept_from": row.get("kept_from", date)}
+            for name, row in (previous_entry.get("strategies") or {}).items()}
+
+
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
-                  steps: int | None, command: str, groups: dict[str, Variant] | None = None
-                  ) -> dict:
+                  steps: int | None, command: str, groups: dict[str, Variant] | None = None,
+                  kept: dict[str, dict] | None = None) -> dict:
     """One env's entry: its settings, seeds, date and wall-clock, the groups without a dir yet
     (``groups_not_trained``) and those whose curves end before None's (``groups_in_progress``:
     their last eval step; no row), and per group present (the strategies, then the variants) the
     final return (mean, 95 % CI, std, per seed), the mean curve and the steps to None's final.
-    Each group is read from its own dir."""
+    Each group is read from its own dir; a group with no dir keeps its row from ``kept``
+    (:func:`kept_rows`, marked ``kept_from``). Without a None group (neither a dir nor a kept
+    row) the steps to None's final are None."""
     groups = groups_of(env, {}) if groups is None else groups
+    kept = kept or {}
     by = {name: load_curves(find_run_dirs([root / env / name])) for name in groups
           if (root / env / name).is_dir()}
-    none_steps, none_mean, _ = aggregate(by["none"])
-    none_final = float(none_mean[-1])
+    if "none" in by:
+        none_steps, none_mean, _ = aggregate(by["none"])
+    elif "none" in kept:
+        none_steps = np.array(kept["none"]["curve_steps"])
+        none_mean = np.array(kept["none"]["curve_mean"])
+    else:
+        none_steps = none_mean = None
+    budget = none_steps[-1] if none_steps is not None else max(
+        [float(aggregate(g)[0][-1]) for g in by.values()]
+        + [float(r["final_env_steps"]) for r in kept.values()], default=0.0)
     strategies, in_progress = {}, {}
-    for s, group in by.items():
+    for s in groups:
+        if s not in by:
+            if s in kept:
+                strategies[s] = kept[s]
+            continue
+        group = by[s]
         steps_s, mean, std = aggregate(group)
-        if steps_s[-1] < none_steps[-1]:  # still training (or killed early): no row yet
+        if steps_s[-1] < budget:  # still training (or killed early): no row yet
             in_progress[s] = int(steps_s[-1])
             continue
         finals = np.array([c.returns[-1] for c in group])
-        reach = steps_to_reach(steps_s, mean, none_final)
+        reach = None if none_mean is None else steps_to_reach(steps_s, mean, float(none_mean[-1]))
         frac = None if reach is None else reach / float(none_steps[-1])
         strategies[s] = {
             "final_return_mean": float(finals.mean()), "final_return_ci95": ci95(finals),
@@ -183,10 +213,11 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
         if groups[s][1]:
             strategies[s].update({"strategy": groups[s][0], "overrides": groups[s][1]})
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
-            "groups_not_trained": [name for name in groups if name not in by],
+            "groups_not_trained": [n for n in groups if n not in by and n not in strategies],
             "groups_in_progress": in_progress,
             "wall_clock_s": round(wall_s, 1),
-            "train_s_all_groups": round(sum(r["group_train_s"] for r in strategies.values()), 1),
+            "train_s_all_groups": round(sum(r.get("group_train_s", 0.0)
+                                          for r in strategies.values()), 1),
             "date": time.strftime("%Y-%m-%d"),
             "command": command, "strategies": strategies}
 
@@ -230,6 +261,10 @@ def markdown(res: dict) -> str:
         if entry.get("groups_not_trained"):  # a figure still being trained: say what is missing
             lines[-1] += (f" **Not trained yet: {', '.join(entry['groups_not_trained'])}** "
                           "(the figure is incomplete).")
+        kept = {r["kept_from"] for r in entry["strategies"].values() if r.get("kept_from")}
+        if kept:
+            lines[-1] += (" Rows marked * are kept from the results file of "
+                          f"{', '.join(sorted(kept))} (their run dirs are not on this machine).")
         if entry.get("groups_in_progress"):
             lines[-1] += " In progress (no row yet): " + ", ".join(
                 f"{g} at {n} env steps" for g, n in entry["groups_in_progress"].items()) + "."
@@ -237,7 +272,10 @@ def markdown(res: dict) -> str:
     for env, entry in res["envs"].items():
         for s, r in entry["strategies"].items():
             frac = r["steps_fraction_to_none_final"]
-            frac = "never" if frac is None else f"{frac:.2f}"
+            if frac is None:
+                frac = "never" if "none" in entry["strategies"] else "— (no None group)"
+            else:
+                frac = f"{frac:.2f}"
             reach = r["steps_to_reach_none_final"]
             reach = "—" if reach is None else int(reach)
             ci = r.get("final_return_ci95")
@@ -247,9 +285,35 @@ def markdown(res: dict) -> str:
                 ci = "—"
             else:
                 ci = f"[{ci[0]:.2f}, {ci[1]:.2f}]"
-            lines.append(f"| {env} | {s} | {r['final_return_mean']:.2f} {ci} | {reach} | "
+            mark = " *" if r.get("kept_from") else ""
+            lines.append(f"| {env} | {s}{mark} | {r['final_return_mean']:.2f} {ci} | {reach} | "
                          f"{frac} |")
     return "\n".join(lines) + "\n"
+
+
+def plot_env(env: str, entry: dict, png: Path) -> Path:
+    """The env's learning curves from its results entry (a line per row, mean ± std over
+    seeds), so kept rows are drawn as well as the groups trained on this machine."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for s, r in entry["strategies"].items():
+        steps, mean, std = (np.array(r[k]) for k in ("curve_steps", "curve_mean", "curve_std"))
+        mark = f", {r['kept_from']}" if r.get("kept_from") else ""
+        ax.plot(steps, mean, label=f"{s} (n={len(r['final_returns'])}{mark})")
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("eval return (mean ± std over seeds)")
+    ax.set_title(env)
+    ax.legend()
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
 
 
 def main() -> None:
@@ -272,6 +336,8 @@ def main() -> None:
     root = Path(args.root + ("-quick" if args.quick else ""))
     name = "gh_point_quick" if args.quick else "gh_point"
     command = " ".join(["python benchmarks/gh_point.py", *sys.argv[1:]])
+    path = RESULTS / f"{name}.json"
+    previous = json.loads(path.read_text()) if path.exists() else None
     new_envs = {}
     for env in args.envs:
         t0 = time.time()
@@ -280,15 +346,15 @@ def main() -> None:
             raise SystemExit(f"--groups {args.groups}: none of them is a group of {env} "
                              f"({', '.join(groups)})")
         run_env(root, env, seeds, args.quick, args.steps, groups, only)
+        settings = [SETTINGS[env][0], *overrides_for(env, args.quick, args.steps)]
+        kept = kept_rows(((previous or {}).get("envs") or {}).get(env), seeds, settings)
         new_envs[env] = summarise_env(root, env, seeds, time.time() - t0, args.quick,
-                                      args.steps, command, groups)
-    path = RESULTS / f"{name}.json"
-    previous = json.loads(path.read_text()) if path.exists() else None
+                                      args.steps, command, groups, kept)
     res = merged(previous, new_envs, args.quick)
     write_results(name, res, markdown(res))
-    write_report([root / env for env in args.envs], RESULTS / name)
+    for env in args.envs:
+        plot_env(env, res["envs"][env], RESULTS / name / f"{env}.png")
     print(markdown(res))
-
 
 if __name__ == "__main__":
     main()

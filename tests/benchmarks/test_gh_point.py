@@ -95,3 +95,39 @@ def test_a_variant_is_its_own_row_read_from_its_own_dir(tmp_path) -> None:
     assert rows["advantage-k10"]["steps_to_reach_none_final"] == 100.0  # −1.0 ≥ None's −1.0
     assert rows["advantage-k10"]["overrides"] == ["n_candidates=10"]
     assert "overrides" not in rows["advantage"]
+
+
+def test_groups_whose_dirs_are_gone_keep_their_rows_from_the_results_file(tmp_path) -> None:
+    """A new machine has no run dirs: None's row from the results file is kept (marked with its
+    date) and is the reference a newly trained group is measured against; a previous entry at
+    other settings is not kept."""
+    env = tmp_path / "PointReacher"
+    for seed in (0, 1):
+        _run(env / "air" / f"seed{seed}", "air", seed, [-3.0, -1.5, -0.5])
+    groups = {"none": ("none", []), "air": ("air", []), "her": ("her", [])}
+    none_row = {"final_return_mean": -1.0, "final_return_ci95": None, "final_return_std": 0.1,
+                "final_returns": [-1.1, -0.9], "final_env_steps": 200,
+                "steps_to_reach_none_final": 200.0, "steps_fraction_to_none_final": 1.0,
+                "curve_steps": [0.0, 100.0, 200.0], "curve_mean": [-3.0, -2.0, -1.0],
+                "curve_std": [0.0, 0.1, 0.1], "group_train_s": 60.0}
+    settings = ["gh-pointreacher", "rlkit_init=true"]
+    previous = {"seeds": 2, "settings": settings, "date": "2026-12-20",
+                "strategies": {"none": none_row}}
+    kept = gh_point.kept_rows(previous, 2, settings)
+    assert kept["none"]["kept_from"] == "2026-12-20"
+    assert gh_point.kept_rows(previous, 5, settings) == {}  # other seed count
+    assert gh_point.kept_rows(previous, 2, [*settings, "total_steps=300"]) == {}
+    entry = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd",
+                                   groups, kept)
+    rows = entry["strategies"]
+    assert list(rows) == ["none", "air"] and entry["groups_not_trained"] == ["her"]
+    assert rows["none"]["final_return_mean"] == -1.0 and rows["none"]["kept_from"]
+    assert "kept_from" not in rows["air"]
+    assert rows["air"]["steps_to_reach_none_final"] == 200.0  # −1.5 < −1.0 ≤ −0.5
+    table = gh_point.markdown({"envs": {"PointReacher": entry}})
+    assert "| none * |" in table and "2026-12-20" in table
+    png = gh_point.plot_env("PointReacher", entry, tmp_path / "out" / "PointReacher.png")
+    assert png.stat().st_size > 0
+    alone = gh_point.summarise_env(tmp_path, "PointReacher", 2, 1.0, False, None, "cmd", groups)
+    assert alone["strategies"]["air"]["steps_fraction_to_none_final"] is None
+    assert "no None group" in gh_point.markdown({"envs": {"PointReacher": alone}})
