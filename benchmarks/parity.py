@@ -32,6 +32,16 @@ every checkpoint and the run's wall clock; per pair
 - ``wallclock_ratio_vs_peer`` (SB3 pairs): mean wall clock of taskrl's runs / of SB3's runs,
   each the whole process (start-up, compilation, training and evaluation).
 
+A comparison longer than one machine's session is built up over invocations: a finished run
+summarised in the results file (``--name``) stands in for its run dir when that dir is not on this
+machine (run dirs are not in git), if the file was made with the same ``--evals`` and
+``--eval-episodes``; kept runs are marked ``kept_from`` (date, commit, CPU) in the JSON and named
+in the markdown. A learner's run and its peer's run of one seed always come from one invocation
+(a kept run whose partner has to be trained is trained again), so each seed's wall-clock pair is
+measured side by side. ``--fresh`` trains everything not on this machine.
+
+    python benchmarks/parity.py --seeds 1 --jobs 1          # seed 0 (about 80 min on 2 cores)
+    python benchmarks/parity.py --seeds 2 --jobs 1          # later: seed 1, seed 0 kept
     python benchmarks/parity.py                              # everything (many hours, 2 cores)
     python benchmarks/parity.py --pairs ppo-hopper --seeds 1 --steps-scale 0.01
     python benchmarks/parity.py --budget sac-halfcheetah=200000 --jobs 2
@@ -294,7 +304,55 @@ def finished(spec: RunSpec) -> bool:
                                                                     ).exists()
 
 
-def make_trials(runs: dict[str, RunSpec], evals: int, eval_episodes: int, torch_threads: int
+def run_key(summary: dict[str, Any]) -> str:
+    """A run summary's key (``learner/steps/seed``; from its run dir ``ROOT/tag/stepsN/seedK``
+    in files written before summaries carried it)."""
+    if "key" in summary:
+        return summary["key"]
+    tag, steps, seed = Path(summary["run_dir"]).parts[-3:]
+    return f"{tag}/{steps.removeprefix('steps')}/{seed}"
+
+
+def kept_runs(previous: dict[str, Any] | None, evals: int, eval_episodes: int
+              ) -> dict[str, dict[str, Any]]:
+    """Finished runs of the previous results file, by key, that may stand in for runs whose dirs
+    are not on this machine (run dirs are not in git; a 3-seed comparison takes longer than a
+    session): only from a file made with the same ``evals`` and ``eval_episodes``; each marked
+    ``kept_from`` with that file's date, commit and CPU."""
+    if not previous or previous.get("evals") != evals \
+            or previous.get("eval_episodes") != eval_episodes:
+        return {}
+    meta = previous.get("meta") or {}
+    origin = {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
+              "cpu": (meta.get("machine") or {}).get("cpu")}
+    out: dict[str, dict[str, Any]] = {}
+    for row in (previous.get("pairs") or {}).values():
+        for summary in [*row.get("runs", []), *row.get("peer_runs", [])]:
+            out[run_key(summary)] = {**summary, "key": run_key(summary),
+                                     "kept_from": summary.get("kept_from", origin)}
+    return out
+
+
+def usable_kept(runs: dict[str, RunSpec], per_pair: dict[str, list[tuple[str, str]]],
+                kept: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The kept summaries used for runs not finished on this machine. A learner's run and its
+    peer's run of one seed always come from the same invocation (their wall clocks are
+    compared): a kept run whose partner must be trained is trained again too."""
+    use = {k: kept[k] for k, spec in runs.items() if k in kept and not finished(spec)}
+    changed = True
+    while changed:
+        changed = False
+        for pairs in per_pair.values():
+            for a, b in pairs:
+                for mine, other in ((a, b), (b, a)):
+                    if mine in use and other not in use and not finished(runs[other]):
+                        del use[mine]
+                        changed = True
+    return use
+
+
+def make_trials(runs: dict[str, RunSpec], evals: int, eval_episodes: int, torch_threads: int,
+                kept: dict[str, dict[str, Any]] | None = None
                 ) -> tuple[list[Any], dict[str, Any]]:
     from taskrl.sweeps import Trial
 
@@ -306,7 +364,7 @@ def make_trials(runs: dict[str, RunSpec], evals: int, eval_episodes: int, torch_
             kw, wrap, notes = sb3_settings(algo, cfg)
             settings[key] = {"algo": algo, "copied_from_preset": spec.mapped_from,
                              "kwargs": kw, "wrap": wrap, "notes": notes}
-        if finished(spec):
+        if finished(spec) or key in (kept or {}):
             continue
         if spec.run_dir.exists():
             shutil.rmtree(spec.run_dir)  # unfinished: start again (the budget is in the path)
@@ -354,7 +412,8 @@ def run_summary(spec: RunSpec) -> dict[str, Any]:
 
     rows = [r for r in read_metrics(spec.run_dir) if r.get("eval_return") is not None]
     wall = json.loads((spec.run_dir / "wall.json").read_text())
-    return {"seed": spec.seed, "run_dir": str(spec.run_dir), "wall_clock_s": wall["wall_s"],
+    return {"key": spec.key, "seed": spec.seed, "run_dir": str(spec.run_dir),
+            "wall_clock_s": wall["wall_s"],
             "final_env_steps": rows[-1]["env_steps"], "final_eval_return": rows[-1]["eval_return"],
             "checkpoints": [{"env_steps": r["env_steps"], "eval_return": r["eval_return"]}
                             for r in rows]}
@@ -362,13 +421,21 @@ def run_summary(spec: RunSpec) -> dict[str, Any]:
 
 def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
               per_pair: dict[str, list[tuple[str, str]]], eval_episodes: int,
-              settings: dict[str, Any]) -> dict[str, Any]:
+              settings: dict[str, Any], kept: dict[str, dict[str, Any]] | None = None
+              ) -> dict[str, Any]:
+    """Per pair the rows described in the module docstring; a run in ``kept`` (its dir not on
+    this machine: :func:`usable_kept`) is summarised from there, marked ``kept_from``."""
+    kept = kept or {}
     out: dict[str, Any] = {}
     randoms: dict[str, float] = {}
+
+    def summary(key: str) -> dict[str, Any]:
+        return kept[key] if key in kept and not finished(runs[key]) else run_summary(runs[key])
+
     for pair in pairs:
         keys = per_pair[pair.name]
-        ours = [run_summary(runs[a]) for a, _ in keys]
-        peer = [run_summary(runs[b]) for _, b in keys]
+        ours = [summary(a) for a, _ in keys]
+        peer = [summary(b) for _, b in keys]
         t = float(np.mean([r["final_eval_return"] for r in ours]))
         pf = np.array([r["final_eval_return"] for r in peer])
         p = float(pf.mean())
@@ -412,7 +479,15 @@ def markdown(res: dict[str, Any]) -> str:
     lines = [(f"Seeds {res['seeds']}, {res['eval_episodes']} deterministic evaluation episodes "
               f"per checkpoint, {res['jobs']} runs at a time on the `{res['backend']}` sweep "
               "backend. Ratio = (taskrl − random) / (peer − random) of the final eval returns "
-              "(means over seeds)."), "",
+              "(means over seeds).")]
+    origins = sorted({(k["date"], k["git_commit"] or "?", k["cpu"] or "?")
+                      for r in res["pairs"].values() for run in [*r["runs"], *r["peer_runs"]]
+                      if (k := run.get("kept_from"))})
+    if origins:
+        lines[0] += (" Runs kept from earlier results files (their run dirs were not on this "
+                     "machine; each with its partner run): " + "; ".join(
+                         f"{d} (commit {c[:7]}, {cpu})" for d, c, cpu in origins) + ".")
+    lines += ["",
              ("| pair | env | env steps | taskrl final (mean ± std) | peer | peer final "
               "(mean ± std, [min, max]) | random | return ratio | within peer spread | "
               "wall clock taskrl / peer (s) | wall-clock ratio |"),
@@ -563,6 +638,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--torch-threads", type=int, default=None,
                    help="torch threads of an SB3 run (default: cores / jobs)")
     p.add_argument("--root", default="runs/bench-parity")
+    p.add_argument("--fresh", action="store_true",
+                   help="train every run whose dir is not here (default: a finished run of the "
+                   "results file stands in for it, marked kept_from)")
     p.add_argument("--name", default="parity", help="name of the result files")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR, help="where the result files go")
     p.add_argument("--estimate", type=float, default=None, metavar="SECONDS",
@@ -613,9 +691,14 @@ def main(argv: list[str] | None = None) -> int:
 
     root = Path(args.root)
     runs, per_pair = plan_runs(pairs, budgets, args.seed_list, root)
-    trials, settings = make_trials(runs, args.evals, args.eval_episodes, args.torch_threads)
-    print(f"parity: {len(trials)} runs to train ({len(runs) - len(trials)} already finished)",
-          flush=True)
+    previous_file = args.out_dir / f"{args.name}.json"
+    previous = None if args.fresh or not previous_file.exists() else json.loads(
+        previous_file.read_text())
+    kept = usable_kept(runs, per_pair, kept_runs(previous, args.evals, args.eval_episodes))
+    trials, settings = make_trials(runs, args.evals, args.eval_episodes, args.torch_threads,
+                                   kept)
+    print(f"parity: {len(trials)} runs to train ({len(runs) - len(trials) - len(kept)} already "
+          f"finished here, {len(kept)} kept from {previous_file.name})", flush=True)
     t0 = time.time()
     def record_wall(r: Any) -> None:  # as each run ends, so a later kill loses nothing
         (r.trial.run_dir / "wall.json").write_text(json.dumps({"wall_s": r.wall_s}))
@@ -630,6 +713,7 @@ def main(argv: list[str] | None = None) -> int:
            "eval_episodes": args.eval_episodes, "jobs": args.jobs, "backend": args.backend,
            "torch_threads_per_sb3_run": args.torch_threads,
            "runs_trained_by_this_invocation": len(trials),
+           "runs_kept_from_results_file": sorted(kept),
            "wall_clock_s_of_this_invocation": round(time.time() - t0, 1),
            "definitions": {
                "return_ratio_vs_peer": "(T - R) / (P - R); T, P final eval return means over "
@@ -640,7 +724,7 @@ def main(argv: list[str] | None = None) -> int:
                "wallclock_ratio_vs_peer": "mean wall clock of taskrl's runs / of the peer's "
                "(whole process: start-up, compilation, training, evaluation), runs queued "
                "side by side on the sweep backend"},
-           "pairs": summarise(pairs, runs, per_pair, args.eval_episodes, settings)}
+           "pairs": summarise(pairs, runs, per_pair, args.eval_episodes, settings, kept)}
     write_results(args.name, res, markdown(res), out_dir=args.out_dir)
     print(markdown(res))
     return 0

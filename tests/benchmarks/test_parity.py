@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -41,3 +42,50 @@ def test_plan_shares_the_ppo_run_of_two_pairs(tmp_path: Path) -> None:
     # a different budget is a different run
     runs, _ = parity.plan_runs(pairs, {"ppo-hopper": 1000, "vmpo-hopper": 2000}, [0], tmp_path)
     assert len(runs) == 4
+
+
+def _finish(spec: parity.RunSpec, final: float, wall: float) -> None:
+    spec.run_dir.mkdir(parents=True)
+    rows = [{"env_steps": 0, "eval_return": 0.0}, {"env_steps": spec.steps, "eval_return": final}]
+    (spec.run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (spec.run_dir / "wall.json").write_text(json.dumps({"wall_s": wall}))
+
+
+def test_runs_of_the_results_file_stand_in_for_missing_dirs_with_their_partner(
+        tmp_path: Path) -> None:
+    """A 3-seed comparison spread over machines: seed 0's finished runs, summarised in the
+    results file, stand in for their missing dirs; a kept run whose partner has to be trained
+    is trained again with it; a file of other evaluation settings is not used."""
+    pair = parity.PAIRS["vmpo-invertedpendulum"]
+    budgets = {pair.name: 1000}
+    old_runs, old_pairs = parity.plan_runs([pair], budgets, [0], tmp_path / "old")
+    for key, spec in old_runs.items():
+        _finish(spec, 500.0 if "vmpo" in key else 900.0, 10.0)
+    previous = {"evals": 10, "eval_episodes": 5,
+                "meta": {"date": "2026-12-16", "git_commit": "abc1234", "machine": {"cpu": "X"}},
+                "pairs": {pair.name: {
+                    "runs": [parity.run_summary(old_runs[a]) for a, _ in old_pairs[pair.name]],
+                    "peer_runs": [parity.run_summary(old_runs[b])
+                                  for _, b in old_pairs[pair.name]]}}}
+    kept = parity.kept_runs(previous, 10, 5)
+    assert set(kept) == set(old_runs) and kept[next(iter(kept))]["kept_from"]["cpu"] == "X"
+    assert parity.kept_runs(previous, 10, 3) == {}  # other evaluation episodes
+    runs, per_pair = parity.plan_runs([pair], budgets, [0, 1], tmp_path / "new")
+    use = parity.usable_kept(runs, per_pair, kept)
+    assert set(use) == set(old_runs)  # seed 0 kept; seed 1 has nothing to keep
+    trials, _ = parity.make_trials(runs, 10, 5, 1, use)
+    assert sorted(t.name for t in trials) == sorted(k for k in runs if k.endswith("seed1"))
+    # seed 0's PPO run is kept but its V-MPO partner's summary is gone: both train again
+    ppo0 = next(k for k in old_runs if "vmpo" not in k)
+    assert parity.usable_kept(runs, per_pair, {ppo0: kept[ppo0]}) == {}
+    for key in runs:
+        if key.endswith("seed1"):
+            _finish(runs[key], 700.0 if "vmpo" in key else 1000.0, 20.0)
+    rows = parity.summarise([pair], runs, per_pair, 1, {}, use)[pair.name]
+    assert rows["final_eval_return_mean"] == pytest.approx(600.0)  # (500 kept + 700 new) / 2
+    assert rows["peer_final_eval_return_mean"] == pytest.approx(950.0)
+    assert rows["runs"][0]["kept_from"]["date"] == "2026-12-16"
+    assert "kept_from" not in rows["runs"][1]
+    res = {"seeds": [0, 1], "eval_episodes": 5, "jobs": 1, "backend": "local",
+           "pairs": {pair.name: rows}}
+    assert "2026-12-16 (commit abc1234, X)" in parity.markdown(res)
