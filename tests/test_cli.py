@@ -31,9 +31,12 @@ def test_list_shows_every_preset_with_a_description(capsys) -> None:
     assert all(len(line.split()) > 2 for line in out)
 
 
-def test_unknown_preset_lists_valid_ones(capsys) -> None:
-    err = _error(capsys, ["train", "no-such-preset"])
-    assert "unknown preset 'no-such-preset'" in err and "gh-pointreacher-air" in err
+def test_unknown_preset_names_the_closest_ones_in_one_short_line(capsys) -> None:
+    err = _error(capsys, ["train", "gh-pointreacher-ari"])
+    assert "unknown preset 'gh-pointreacher-ari'; did you mean gh-pointreacher-air" in err
+    assert "taskrl list" in err and len(err.strip().splitlines()) == 1 and len(err) < 300
+    err = _error(capsys, ["train", "no-such-preset"])  # nothing close: the name prefixes
+    assert "unknown preset 'no-such-preset'" in err and "gh-, " in err and "ml10-" in err
 
 
 def test_unknown_key_lists_valid_keys(capsys) -> None:

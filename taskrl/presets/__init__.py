@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+
 from taskrl.config import RunConfig
 from taskrl.errors import TaskRLError
 from taskrl.presets import (
@@ -25,10 +27,20 @@ PRESETS: dict[str, tuple[RunConfig, str]] = {
 
 def get_preset(name: str) -> RunConfig:
     if name not in PRESETS:
-        raise TaskRLError(
-            f"unknown preset {name!r}; valid: {', '.join(PRESETS)} (see `taskrl list`)"
-        )
+        raise TaskRLError(unknown_preset_message(name))
     return PRESETS[name][0]
+
+
+def unknown_preset_message(name: str) -> str:
+    """One line for an unknown preset: the closest names (a typo), or else the name prefixes
+    the presets start with; ``taskrl list`` shows all of them with a description."""
+    close = difflib.get_close_matches(name, list(PRESETS), n=5, cutoff=0.6)
+    if close:
+        hint = f"did you mean {', '.join(close)}?"
+    else:
+        prefixes = dict.fromkeys(p.split("-")[0] + ("-" if "-" in p else "") for p in PRESETS)
+        hint = f"preset names start with {', '.join(prefixes)}"
+    return f"unknown preset {name!r}; {hint} (`taskrl list` shows all {len(PRESETS)})"
 
 
 __all__ = ["PRESETS", "get_preset"]
