@@ -237,21 +237,25 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(fn=_cmd_list)
 
     t = sub.add_parser("train", help="train a preset with key=value overrides")
-    t.add_argument("preset")
-    t.add_argument("overrides", nargs="*", metavar="key=value")
-    t.add_argument("--run-dir", default=None)
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("preset", help="a preset name (`taskrl list`)")
+    t.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="config fields to change, e.g. seed=3 total_steps=20000 lr=3e-4 "
+                   "(a wrong key or type is an error naming the valid ones)")
+    t.add_argument("--run-dir", default=None,
+                   help="where the run goes (default runs/<preset>/seed<k>-<date>-<time>)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(fn=_cmd_train)
 
     r = sub.add_parser("resume", help="resume a run from its latest checkpoint; total_steps=N "
                        "trains a run on to a new budget")
-    r.add_argument("run_dir")
-    r.add_argument("overrides", nargs="*", metavar="total_steps=N")
-    r.add_argument("--no-progress", action="store_true")
+    r.add_argument("run_dir", help="a run directory (the one holding config.yaml)")
+    r.add_argument("overrides", nargs="*", metavar="total_steps=N",
+                   help="a new budget, at least the checkpoint's step (the only override)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(fn=_cmd_resume)
 
     e = sub.add_parser("eval", help="evaluate a run's latest checkpoint on the fixed eval tasks")
-    e.add_argument("run_dir")
+    e.add_argument("run_dir", help="a run directory")
     e.add_argument("--out", default=None,
                    help="result file (default taskrl-results/<run>/final.json)")
     e.set_defaults(fn=_cmd_eval)
