@@ -68,6 +68,9 @@ SETTINGS = {
     "PointTrajectory": ("gh-pointtrajectory", ["rlkit_init=true"]),
     "PointReacher": ("gh-pointreacher", ["rlkit_init=true"]),
 }
+LATE_EVALS = 5
+"""``last5_eval_mean``: the mean curve averaged over its last LATE_EVALS evaluations, a final
+value less at the mercy of one evaluation's swing than ``final_return_mean``."""
 QUICK = ["total_steps=200", "warmup_steps=100", "eval_every=100", "updates_per_loop=5",
          "hidden=32,32", "cache_size=20", "eval_tasks=50", "rlkit_init=true"]
 
@@ -212,6 +215,8 @@ def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
         }
         if groups[s][1]:
             strategies[s].update({"strategy": groups[s][0], "overrides": groups[s][1]})
+    for row in strategies.values():  # single evaluations swing (PointReacher: ±0.5 per seed)
+        row["last5_eval_mean"] = float(np.mean(row["curve_mean"][-LATE_EVALS:]))
     return {"seeds": seeds, "settings": [SETTINGS[env][0], *overrides_for(env, quick, steps)],
             "groups_not_trained": [n for n in groups if n not in by and n not in strategies],
             "groups_in_progress": in_progress,
@@ -247,8 +252,8 @@ def merged(previous: dict | None, new_envs: dict, quick: bool) -> dict:
 
 
 def markdown(res: dict) -> str:
-    header = ("| env | strategy | final eval return (mean, 95 % CI) | env steps to reach None's "
-              "final | fraction of None's steps |")
+    header = ("| env | strategy | final eval return (mean, 95 % CI) | mean of the last 5 evals | "
+              "env steps to reach None's final | fraction of None's steps |")
     lines = []
     for env, entry in res["envs"].items():
         wall = entry.get("wall_clock_s")
@@ -268,7 +273,7 @@ def markdown(res: dict) -> str:
         if entry.get("groups_in_progress"):
             lines[-1] += " In progress (no row yet): " + ", ".join(
                 f"{g} at {n} env steps" for g, n in entry["groups_in_progress"].items()) + "."
-    lines += ["", header, "|---|---|---|---|---|"]
+    lines += ["", header, "|---|---|---|---|---|---|"]
     for env, entry in res["envs"].items():
         for s, r in entry["strategies"].items():
             frac = r["steps_fraction_to_none_final"]
@@ -286,8 +291,10 @@ def markdown(res: dict) -> str:
             else:
                 ci = f"[{ci[0]:.2f}, {ci[1]:.2f}]"
             mark = " *" if r.get("kept_from") else ""
-            lines.append(f"| {env} | {s}{mark} | {r['final_return_mean']:.2f} {ci} | {reach} | "
-                         f"{frac} |")
+            late = r.get("last5_eval_mean")
+            late = "—" if late is None else f"{late:.2f}"
+            lines.append(f"| {env} | {s}{mark} | {r['final_return_mean']:.2f} {ci} | {late} | "
+                         f"{reach} | {frac} |")
     return "\n".join(lines) + "\n"
 
 

@@ -94,6 +94,7 @@ def test_a_variant_is_its_own_row_read_from_its_own_dir(tmp_path) -> None:
     assert rows["advantage-k10"]["final_return_mean"] == pytest.approx(-0.5)
     assert rows["advantage-k10"]["steps_to_reach_none_final"] == 100.0  # −1.0 ≥ None's −1.0
     assert rows["advantage-k10"]["overrides"] == ["n_candidates=10"]
+    assert rows["advantage"]["last5_eval_mean"] == pytest.approx(np.mean([-3.0, -2.5, -1.5]))
     assert "overrides" not in rows["advantage"]
 
 
