@@ -13,11 +13,15 @@ critic error. Writes ``benchmarks/results/gh_value_error.{json,md}``.
 
     python benchmarks/gh_value_error.py --root runs/bench-gh_point --env PointReacher \
         --groups none,advantage          # about 30 s per seed on 2 cores
+
+A group named in ``--groups`` with no seed dir here keeps its entry of the results file (same
+env, tasks and rollouts), marked ``kept_from``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -26,7 +30,7 @@ import numpy as np
 from taskrl.analysis.value_error import DEFAULT_STRATEGIES, OWN, value_error_of_run
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import Recorder, md_table
+from _results import RESULTS_DIR, Recorder, md_table
 
 
 def seed_dirs(group_dir: Path) -> list[Path]:
@@ -50,6 +54,18 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def kept_groups(previous: dict | None, env: str, tasks: int, rollouts: int) -> dict:
+    """Groups of the previous results file that may stand in for groups with no seed dir on
+    this machine (run dirs are not in git): only from a file of the same env, task and rollout
+    counts; each marked ``kept_from`` with that file's date."""
+    if not previous or (previous.get("env"), previous.get("tasks"),
+                        previous.get("rollouts")) != (env, tasks, rollouts):
+        return {}
+    date = (previous.get("meta") or {}).get("date")
+    return {name: {**g, "kept_from": g.get("kept_from", date)}
+            for name, g in (previous.get("groups") or {}).items()}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--root", default="runs/bench-gh_point")
@@ -59,9 +75,17 @@ def main() -> None:
     p.add_argument("--rollouts", type=int, default=16)
     args = p.parse_args()
     rec = Recorder("gh_value_error")
+    path = RESULTS_DIR / "gh_value_error.json"
+    previous = json.loads(path.read_text()) if path.exists() else None
+    kept = kept_groups(previous, args.env, args.tasks, args.rollouts)
     groups: dict = {}
     for group in [g for g in args.groups.split(",") if g]:
         dirs = seed_dirs(Path(args.root) / args.env / group)
+        if not dirs and group in kept:
+            print(f"{group}: no seed dir here; kept from the results file of "
+                  f"{kept[group]['kept_from']}")
+            groups[group] = kept[group]
+            continue
         if not dirs:
             print(f"{group}: no seed dir with a checkpoint under {args.root}/{args.env}/{group}")
             continue
@@ -78,7 +102,7 @@ def main() -> None:
         s = g["summary"]
         steps = sorted({r["env_steps"] for r in g["seeds"]})
         share = s["advantage_error_share"]
-        table.append([group, len(g["seeds"]), "/".join(map(str, steps)),
+        table.append([group + (" *" if g.get("kept_from") else ""), len(g["seeds"]), "/".join(map(str, steps)),
                       *(f"{s[n]['bias_mean']:+.3f} ± {s[n]['bias_std']:.3f}"
                         for n in (*DEFAULT_STRATEGIES, OWN)),
                       "—" if share is None else f"{share:.2f}"])
@@ -88,7 +112,9 @@ def main() -> None:
          f"K = 100 candidates; bias = V̂(s0, z) − V_MC(s0, z) with V_MC the soft value of "
          f"{args.rollouts} rollouts (first action π_det; SAC's entropy bonus included). Mean ± "
          "std over seeds. Share: (Â − A_MC) / Â of advantage's chosen tasks, the part of the "
-         "advantage it selects on that is critic error."), "",
+         "advantage it selects on that is critic error." + "".join(
+             f" Group {name} (*) kept from the results file of {g['kept_from']} (no run dir "
+             "on this machine)." for name, g in groups.items() if g.get("kept_from"))), "",
         md_table(["run group", "seeds", "env steps", "bias: advantage's pick", "bias: random",
                   "bias: own z", "share of Â that is error"], table),
     ]

@@ -36,3 +36,14 @@ def test_summary_over_seeds() -> None:
     assert s["advantage_error_share"] == pytest.approx((0.6 / 1.5 + 0.4 / 1.0) / 2)
     # A share is undefined where the estimated advantage is not positive: left out.
     assert gh_value_error.summarise([_row(-0.1, -0.2, 0.0, 0.0)])["advantage_error_share"] is None
+
+
+def test_groups_of_the_results_file_are_kept_only_at_the_same_settings() -> None:
+    previous = {"env": "PointReacher", "tasks": 200, "rollouts": 16,
+                "meta": {"date": "2026-12-20T06:50:17+0000"},
+                "groups": {"none": {"seeds": [], "summary": {}}}}
+    kept = gh_value_error.kept_groups(previous, "PointReacher", 200, 16)
+    assert kept["none"]["kept_from"] == "2026-12-20T06:50:17+0000"
+    assert gh_value_error.kept_groups(previous, "PointReacher", 100, 16) == {}
+    assert gh_value_error.kept_groups(previous, "PointTrajectory", 200, 16) == {}
+    assert gh_value_error.kept_groups(None, "PointReacher", 200, 16) == {}
