@@ -201,6 +201,19 @@ def rewrite_markdown(json_path: Path, body: Callable[[dict[str, Any]], str]) -> 
     return md_path
 
 
+def previous_results(name: str, out_dir: Path = RESULTS_DIR) -> dict[str, Any] | None:
+    """``<name>.json`` as last written, or None where there is none."""
+    path = Path(out_dir) / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def marked_kept(entries: dict[str, dict[str, Any]], origin: Any) -> dict[str, dict[str, Any]]:
+    """Entries of an earlier results file that stand in for run dirs not on this machine (run
+    dirs are not in git): copies marked ``kept_from`` — the mark they already carry if they were
+    kept before, else ``origin`` (the file's date, commit, ...)."""
+    return {k: {**v, "kept_from": v.get("kept_from", origin)} for k, v in entries.items()}
+
+
 def write_results(name: str, payload: dict[str, Any], markdown: str | Sequence[str] = "",
                   out_dir: Path = RESULTS_DIR) -> tuple[Path, Path]:
     """:meth:`Recorder.write` with the start time and load of when this module was imported."""

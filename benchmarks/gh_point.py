@@ -56,7 +56,7 @@ from taskrl.trainers.hindsight_vectorized import AXIS_FILE, run_vectorized
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
-from _results import write_results
+from _results import marked_kept, previous_results, write_results
 
 STRATEGIES = {
     "PointTrajectory": ("none", "random", "advantage", "air"),
@@ -161,9 +161,7 @@ def kept_rows(previous_entry: dict | None, seeds: int, settings: list[str]) -> d
     if not previous_entry or previous_entry.get("seeds") != seeds \
             or previous_entry.get("settings") != settings:
         return {}
-    date = previous_entry.get("date")
-    return {name: {**row, "kept_from": row.get("kept_from", date)}
-            for name, row in (previous_entry.get("strategies") or {}).items()}
+    return marked_kept(previous_entry.get("strategies") or {}, previous_entry.get("date"))
 
 
 def summarise_env(root: Path, env: str, seeds: int, wall_s: float, quick: bool,
@@ -343,8 +341,7 @@ def main() -> None:
     root = Path(args.root + ("-quick" if args.quick else ""))
     name = "gh_point_quick" if args.quick else "gh_point"
     command = " ".join(["python benchmarks/gh_point.py", *sys.argv[1:]])
-    path = RESULTS / f"{name}.json"
-    previous = json.loads(path.read_text()) if path.exists() else None
+    previous = previous_results(name)
     new_envs = {}
     for env in args.envs:
         t0 = time.time()
@@ -362,6 +359,7 @@ def main() -> None:
     for env in args.envs:
         plot_env(env, res["envs"][env], RESULTS / name / f"{env}.png")
     print(markdown(res))
+
 
 if __name__ == "__main__":
     main()

@@ -21,7 +21,6 @@ env, tasks and rollouts), marked ``kept_from``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import numpy as np
 from taskrl.analysis.value_error import DEFAULT_STRATEGIES, OWN, value_error_of_run
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import RESULTS_DIR, Recorder, md_table
+from _results import Recorder, marked_kept, md_table, previous_results
 
 
 def seed_dirs(group_dir: Path) -> list[Path]:
@@ -61,9 +60,7 @@ def kept_groups(previous: dict | None, env: str, tasks: int, rollouts: int) -> d
     if not previous or (previous.get("env"), previous.get("tasks"),
                         previous.get("rollouts")) != (env, tasks, rollouts):
         return {}
-    date = (previous.get("meta") or {}).get("date")
-    return {name: {**g, "kept_from": g.get("kept_from", date)}
-            for name, g in (previous.get("groups") or {}).items()}
+    return marked_kept(previous.get("groups") or {}, (previous.get("meta") or {}).get("date"))
 
 
 def main() -> None:
@@ -75,9 +72,7 @@ def main() -> None:
     p.add_argument("--rollouts", type=int, default=16)
     args = p.parse_args()
     rec = Recorder("gh_value_error")
-    path = RESULTS_DIR / "gh_value_error.json"
-    previous = json.loads(path.read_text()) if path.exists() else None
-    kept = kept_groups(previous, args.env, args.tasks, args.rollouts)
+    kept = kept_groups(previous_results("gh_value_error"), args.env, args.tasks, args.rollouts)
     groups: dict = {}
     for group in [g for g in args.groups.split(",") if g]:
         dirs = seed_dirs(Path(args.root) / args.env / group)
@@ -102,7 +97,8 @@ def main() -> None:
         s = g["summary"]
         steps = sorted({r["env_steps"] for r in g["seeds"]})
         share = s["advantage_error_share"]
-        table.append([group + (" *" if g.get("kept_from") else ""), len(g["seeds"]), "/".join(map(str, steps)),
+        mark = " *" if g.get("kept_from") else ""
+        table.append([group + mark, len(g["seeds"]), "/".join(map(str, steps)),
                       *(f"{s[n]['bias_mean']:+.3f} ± {s[n]['bias_std']:.3f}"
                         for n in (*DEFAULT_STRATEGIES, OWN)),
                       "—" if share is None else f"{share:.2f}"])

@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import RESULTS_DIR, write_results
+from _results import RESULTS_DIR, marked_kept, previous_results, write_results
 
 EVAL_SEED = 10_000_000  # taskrl.rollout.episodes.EVAL_SEED (the reset seeds of every evaluation)
 
@@ -325,12 +325,10 @@ def kept_runs(previous: dict[str, Any] | None, evals: int, eval_episodes: int
     meta = previous.get("meta") or {}
     origin = {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
               "cpu": (meta.get("machine") or {}).get("cpu")}
-    out: dict[str, dict[str, Any]] = {}
-    for row in (previous.get("pairs") or {}).values():
-        for summary in [*row.get("runs", []), *row.get("peer_runs", [])]:
-            out[run_key(summary)] = {**summary, "key": run_key(summary),
-                                     "kept_from": summary.get("kept_from", origin)}
-    return out
+    summaries = {run_key(r): {**r, "key": run_key(r)}
+                 for row in (previous.get("pairs") or {}).values()
+                 for r in [*row.get("runs", []), *row.get("peer_runs", [])]}
+    return marked_kept(summaries, origin)
 
 
 def usable_kept(runs: dict[str, RunSpec], per_pair: dict[str, list[tuple[str, str]]],
@@ -691,14 +689,12 @@ def main(argv: list[str] | None = None) -> int:
 
     root = Path(args.root)
     runs, per_pair = plan_runs(pairs, budgets, args.seed_list, root)
-    previous_file = args.out_dir / f"{args.name}.json"
-    previous = None if args.fresh or not previous_file.exists() else json.loads(
-        previous_file.read_text())
+    previous = None if args.fresh else previous_results(args.name, args.out_dir)
     kept = usable_kept(runs, per_pair, kept_runs(previous, args.evals, args.eval_episodes))
     trials, settings = make_trials(runs, args.evals, args.eval_episodes, args.torch_threads,
                                    kept)
     print(f"parity: {len(trials)} runs to train ({len(runs) - len(trials) - len(kept)} already "
-          f"finished here, {len(kept)} kept from {previous_file.name})", flush=True)
+          f"finished here, {len(kept)} kept from {args.name}.json)", flush=True)
     t0 = time.time()
     def record_wall(r: Any) -> None:  # as each run ends, so a later kill loses nothing
         (r.trial.run_dir / "wall.json").write_text(json.dumps({"wall_s": r.wall_s}))
