@@ -126,6 +126,44 @@ def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch)
     mwb._metaworld_benchmark.cache_clear()
 
 
+def test_a_new_machine_reads_the_shipped_task_lists(tmp_path, monkeypatch):
+    """With an empty cache dir, ML10 / ML45 of seed 0 come from the lists in the package:
+    Meta-World is never asked to build them (≈ 50 s for both on the project machine)."""
+    import metaworld
+
+    from taskrl.tasks.metaworld import benchmark as mwb
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("Meta-World was asked to build a shipped benchmark")
+
+    monkeypatch.setenv("TASKRL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(metaworld, "ML10", no_build)
+    monkeypatch.setattr(metaworld, "ML45", no_build)
+    mwb._metaworld_benchmark.cache_clear()
+    try:
+        for name, n_train in (("ML10", 10), ("ML45", 45)):
+            assert mwb.shipped_tasks_path(name, 0).exists()
+            bench = load_benchmark(name, seed=0)
+            assert len(bench.classes["train"]) == n_train
+            assert all(len(ts) == 50 for ts in bench.tasks["train"].values())
+        assert not mwb.shipped_tasks_path("ML10", 3).exists()  # other seeds are built
+    finally:
+        mwb._metaworld_benchmark.cache_clear()
+
+
+@pytest.mark.slow
+def test_shipped_task_lists_are_the_ones_metaworld_builds():
+    """The shipped ML10 lists of seed 0 are, byte for byte, what the installed Meta-World
+    builds (ML45's are written by the same function; building it costs ≈ 40 s more)."""
+    from taskrl.tasks.metaworld import benchmark as mwb
+
+    shipped = mwb._read_tasks(mwb.shipped_tasks_path("ML10", 0))
+    built = mwb._build_tasks("ML10", 0)
+    assert shipped is not None
+    for split in ("train", "test"):
+        assert [(t.env_name, t.data) for t in shipped[split]] == [
+            (t.env_name, t.data) for t in built[split]]
+
 def test_goal_observable_copy_has_the_same_goal(bench):
     task = bench.tasks["train"]["push-v3"][11]
     trial, demo = bench.trial_env("push-v3"), bench.demo_env("push-v3")

@@ -8,6 +8,10 @@
   and the task lists on disk (:func:`tasks_cache_path`: JSON of each ``Task``'s class name
   and data bytes, keyed by benchmark, seed and Meta-World version; written atomically; a file
   that does not read back is rebuilt). The task data is what ``metaworld.ML10(seed)`` made.
+  The lists of seed 0 ship with taskrl (:func:`shipped_tasks_path`, gzipped, written by
+  ``python -m taskrl.tasks.metaworld.ship_task_lists`` for the Meta-World version in use), so a
+  first ML10 / ML45 run on a new machine does not build them; a test checks that they are the
+  ones Meta-World builds.
 * **Task ids.** :attr:`MetaWorldBenchmark.task_names` lists train classes, then test classes;
   a class's index there is its stable task id (used only by PopArt, §2.4 / §5.2.2), and
   ``num_tasks`` is that list's length (15 for ML10, 50 for ML45). Ids do not depend on the
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import base64
 import functools
+import gzip
 import json
 import pickle
 from collections.abc import Sequence
@@ -49,6 +54,7 @@ __all__ = [
     "MetaWorldBenchmark",
     "goal_observable_task",
     "load_benchmark",
+    "shipped_tasks_path",
     "task_rand_vec",
     "tasks_cache_path",
 ]
@@ -162,49 +168,91 @@ class _Built:
     test_tasks: list[Any]
 
 
+def _tasks_file_name(name: str, seed: int) -> str:
+    from importlib.metadata import version
+
+    return f"{name}-seed{seed}-metaworld{version('metaworld')}.json"
+
+
 def tasks_cache_path(name: str, seed: int) -> Path:
     """Where the task lists of ``name`` / ``seed`` are kept: ``<taskrl cache dir>/metaworld/``
     (``$TASKRL_CACHE_DIR``, else ``$XDG_CACHE_HOME/taskrl``, else ``~/.cache/taskrl``)."""
-    from importlib.metadata import version
-
     from taskrl.tasks.metaworld.encoders import default_cache_dir
 
-    return (default_cache_dir() / "metaworld"
-            / f"{name}-seed{seed}-metaworld{version('metaworld')}.json")
+    return default_cache_dir() / "metaworld" / _tasks_file_name(name, seed)
+
+
+SHIPPED_TASKS_DIR = Path(__file__).parent / "task_lists"
+
+
+def shipped_tasks_path(name: str, seed: int) -> Path:
+    """The task lists of ``name`` / ``seed`` that ship with taskrl (gzipped JSON in
+    ``taskrl/tasks/metaworld/task_lists/``; seed 0 of ML10 and ML45, for the Meta-World version
+    they were built with — another version's name is not there, and its lists are built)."""
+    return SHIPPED_TASKS_DIR / (_tasks_file_name(name, seed) + ".gz")
 
 
 def _read_tasks(path: Path) -> dict[str, list[Any]] | None:
+    """The task lists in ``path`` (JSON, or gzipped JSON for a ``.gz`` name); ``None`` when the
+    file is missing or does not read back as task lists."""
     import metaworld
 
     try:
-        raw = json.loads(path.read_text())
+        text = (gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz"
+                else path.read_text())
+        raw = json.loads(text)
         return {split: [metaworld.Task(env_name=t["env_name"],
                                        data=base64.b64decode(t["data"]))
                         for t in raw[split]] for split in ("train", "test")}
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, EOFError):
         return None
 
 
+def _tasks_json(tasks: dict[str, list[Any]]) -> str:
+    return json.dumps({split: [{"env_name": t.env_name,
+                                "data": base64.b64encode(t.data).decode()} for t in ts]
+                       for split, ts in tasks.items()})
+
+
 def _write_tasks(path: Path, tasks: dict[str, list[Any]]) -> None:
-    payload = {split: [{"env_name": t.env_name, "data": base64.b64encode(t.data).decode()}
-                       for t in ts] for split, ts in tasks.items()}
     try:
-        write_atomic(path, json.dumps(payload))  # a reader sees the old file or the new one
+        write_atomic(path, _tasks_json(tasks))  # a reader sees the old file or the new one
     except OSError:
         pass  # a read-only cache dir costs the rebuild next time, nothing else
 
 
+def _build_tasks(name: str, seed: int) -> dict[str, list[Any]]:
+    """What ``metaworld.ML10(seed)`` / ``metaworld.ML45(seed)`` builds (the slow path)."""
+    import metaworld
+
+    mw = getattr(metaworld, name)(seed=seed)
+    return {"train": list(mw.train_tasks), "test": list(mw.test_tasks)}
+
+
+def write_shipped_task_lists(seeds: Sequence[int] = (0,)) -> list[Path]:
+    """Build the task lists of ML10 and ML45 for ``seeds`` with the installed Meta-World and
+    write them where :func:`shipped_tasks_path` reads them (run after a Meta-World upgrade)."""
+    written = []
+    for name in BENCHMARKS:
+        for seed in seeds:
+            path = shipped_tasks_path(name, int(seed))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            # mtime=0: the same lists give the same bytes
+            path.write_bytes(gzip.compress(_tasks_json(_build_tasks(name, int(seed))).encode(),
+                                           compresslevel=9, mtime=0))
+            written.append(path)
+    return written
+
+
 @functools.lru_cache(maxsize=4)
 def _metaworld_benchmark(name: str, seed: int) -> _Built:
-    import metaworld
     from metaworld import env_dict
 
     split_classes = getattr(env_dict, f"{name}_V3")
     path = tasks_cache_path(name, seed)
-    tasks = _read_tasks(path)
+    tasks = _read_tasks(path) or _read_tasks(shipped_tasks_path(name, seed))
     if tasks is None:
-        mw = getattr(metaworld, name)(seed=seed)
-        tasks = {"train": list(mw.train_tasks), "test": list(mw.test_tasks)}
+        tasks = _build_tasks(name, seed)
         _write_tasks(path, tasks)
     return _Built(dict(split_classes["train"]), dict(split_classes["test"]), tasks["train"],
                   tasks["test"])
