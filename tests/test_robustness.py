@@ -9,6 +9,7 @@ and damaged newest checkpoints still resume to the metrics of an uninterrupted r
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -504,10 +505,16 @@ def _bad_values(name: str, hint: Any) -> st.SearchStrategy[str]:
     return st.sampled_from(_BAD_NAMES[name]) if name in _BAD_NAMES else st.nothing()
 
 
-def _field_cases() -> list[tuple[str, str, Any]]:
-    return [(algo, f.name, typing.get_type_hints(cls)[f.name])
-            for algo, cls in CONFIG_TYPES.items() for f in fields(cls)
-            if f.name != "preset"]  # any string names a preset
+@functools.cache
+def _field_cases() -> tuple[tuple[str, str, Any], ...]:
+    """(algo, field, type hint) of every config field; cached: the property test draws from it
+    once per example, and resolving the hints of every config costs ≈ 0.25 s."""
+    cases = []
+    for algo, cls in CONFIG_TYPES.items():
+        hints = typing.get_type_hints(cls)
+        cases += [(algo, f.name, hints[f.name]) for f in fields(cls)
+                  if f.name != "preset"]  # any string names a preset
+    return tuple(cases)
 
 
 @st.composite
