@@ -90,17 +90,24 @@ def test_splits_task_ids_and_goals(bench):
 
 @pytest.mark.slow
 def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch):
-    """A cache miss builds with Meta-World and writes the file; a hit reads it without calling
-    Meta-World and gives the same classes and tasks, byte for byte; a damaged file is a miss."""
+    """A cache miss (the shipped lists hidden) builds with Meta-World and writes the file; the
+    build is, byte for byte, the shipped list; a hit reads it without calling Meta-World and
+    gives the same classes and tasks; a damaged file is a miss."""
     import metaworld
 
     from taskrl.tasks.metaworld import benchmark as mwb
 
+    shipped = mwb._read_tasks(mwb.shipped_tasks_path("ML10", 0))
+    assert shipped is not None
     monkeypatch.setenv("TASKRL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(mwb, "SHIPPED_TASKS_DIR", tmp_path / "not-shipped")
     mwb._metaworld_benchmark.cache_clear()
-    built = load_benchmark("ML10", seed=3)
-    path = mwb.tasks_cache_path("ML10", 3)
+    built = load_benchmark("ML10", seed=0)
+    path = mwb.tasks_cache_path("ML10", 0)
     assert path.is_relative_to(tmp_path) and path.exists()
+    for split in ("train", "test"):  # what ships is what the installed Meta-World builds
+        assert [(t.env_name, t.data) for t in shipped[split]] == [
+            (t.env_name, t.data) for ts in built.tasks[split].values() for t in ts]
 
     def no_build(*args, **kwargs):
         raise AssertionError("Meta-World was asked to build a cached benchmark")
@@ -108,7 +115,7 @@ def test_task_lists_on_disk_are_the_ones_metaworld_builds(tmp_path, monkeypatch)
     mwb._metaworld_benchmark.cache_clear()
     with monkeypatch.context() as m:
         m.setattr(metaworld, "ML10", no_build)
-        read = load_benchmark("ML10", seed=3)
+        read = load_benchmark("ML10", seed=0)
     assert read.classes == built.classes and read.task_names == built.task_names
     assert read.env_classes == built.env_classes
     for split in ("train", "test"):
@@ -150,19 +157,6 @@ def test_a_new_machine_reads_the_shipped_task_lists(tmp_path, monkeypatch):
     finally:
         mwb._metaworld_benchmark.cache_clear()
 
-
-@pytest.mark.slow
-def test_shipped_task_lists_are_the_ones_metaworld_builds():
-    """The shipped ML10 lists of seed 0 are, byte for byte, what the installed Meta-World
-    builds (ML45's are written by the same function; building it costs ≈ 40 s more)."""
-    from taskrl.tasks.metaworld import benchmark as mwb
-
-    shipped = mwb._read_tasks(mwb.shipped_tasks_path("ML10", 0))
-    built = mwb._build_tasks("ML10", 0)
-    assert shipped is not None
-    for split in ("train", "test"):
-        assert [(t.env_name, t.data) for t in shipped[split]] == [
-            (t.env_name, t.data) for t in built[split]]
 
 def test_goal_observable_copy_has_the_same_goal(bench):
     task = bench.tasks["train"]["push-v3"][11]
