@@ -34,7 +34,26 @@ CACHE_MIN_COMPILE_S = 0.0
 0.05-0.3 s each are most of its start-up, and a cached one loads in a few milliseconds (a
 tiny quickstart trial run twice as a subprocess here: 8.5 s, then 5.6 s)."""
 CACHE_MAX_BYTES = 4 * 2**30
-"""The cache's size bound (a whole session writes a few hundred MB)."""
+"""The cache's size bound (a whole session writes about 50 MB: never reached). Setting one is
+what turns on JAX's file lock around every cache read and write, so a process never reads an
+entry another one is still writing."""
+
+
+def _file_cache_without_scan(path: str) -> tuple[Any, str]:
+    """JAX's file cache (``jax._src.lru_cache.LRUCache``: the same files, the same lock) minus
+    its eviction scan. With a size bound, JAX's cache lists the whole directory and reads every
+    entry's access-time file on each write, holding the lock that every read of every worker
+    waits on: about 1900 writes a session over a directory that grows to 1900 entries, and a
+    reader that waits more than 10 s gives up and compiles again. The bound is never reached
+    here (:data:`CACHE_MAX_BYTES`), so skipping the scan changes nothing but the waiting.
+    ``taskrl`` subprocesses the tests start keep JAX's own cache (the same files and lock)."""
+    from jax._src.lru_cache import LRUCache
+
+    class _NoScanCache(LRUCache):
+        def _evict_if_needed(self, *, additional_size: int = 0) -> None:
+            return None
+
+    return _NoScanCache(path, max_size=CACHE_MAX_BYTES), path
 
 
 EXTRA_WORKERS = 1
@@ -65,8 +84,8 @@ def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator
         cache.mkdir(exist_ok=True)
     else:
         cache = tmp_path_factory.mktemp("jax_cache")
-    # A size bound turns on JAX's file lock around every cache read and write, so a process
-    # never reads an entry another one is still writing.
+    # A size bound turns on JAX's file lock (CACHE_MAX_BYTES); this process's cache skips the
+    # directory scan that comes with it (_file_cache_without_scan).
     settings = {"jax_compilation_cache_dir": str(cache),
                 "jax_persistent_cache_min_compile_time_secs": CACHE_MIN_COMPILE_S,
                 "jax_compilation_cache_max_size": CACHE_MAX_BYTES}
@@ -76,8 +95,11 @@ def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator
     os.environ.update(env)
     for k, v in settings.items():
         jax.config.update(k, v)
+    jax_file_cache = compilation_cache.get_file_cache
+    compilation_cache.get_file_cache = _file_cache_without_scan
     compilation_cache.reset_cache()
     yield
+    compilation_cache.get_file_cache = jax_file_cache
     for k, v in old.items():
         jax.config.update(k, v)
     for k, v in old_env.items():
