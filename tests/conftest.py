@@ -27,7 +27,10 @@ Kept out when ``XLA_FLAGS`` already chooses an optimisation level."""
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
-from taskrl.run import Run, read_metrics  # after XLA_FLAGS: jax reads them once
+# After XLA_FLAGS: jax reads them once, at its first import.
+from jax._src.lru_cache import LRUCache
+
+from taskrl.run import Run, read_metrics
 
 CACHE_MIN_COMPILE_S = 0.0
 """Every compile is cached (JAX's default threshold is 1 s): a tiny trial's ~50 compiles of
@@ -39,7 +42,7 @@ what turns on JAX's file lock around every cache read and write, so a process ne
 entry another one is still writing."""
 
 
-def _file_cache_without_scan(path: str) -> tuple[Any, str]:
+class _CacheWithoutScan(LRUCache):
     """JAX's file cache (``jax._src.lru_cache.LRUCache``: the same files, the same lock) minus
     its eviction scan. With a size bound, JAX's cache lists the whole directory and reads every
     entry's access-time file on each write, holding the lock that every read of every worker
@@ -47,13 +50,14 @@ def _file_cache_without_scan(path: str) -> tuple[Any, str]:
     reader that waits more than 10 s gives up and compiles again. The bound is never reached
     here (:data:`CACHE_MAX_BYTES`), so skipping the scan changes nothing but the waiting.
     ``taskrl`` subprocesses the tests start keep JAX's own cache (the same files and lock)."""
-    from jax._src.lru_cache import LRUCache
 
-    class _NoScanCache(LRUCache):
-        def _evict_if_needed(self, *, additional_size: int = 0) -> None:
-            return None
+    def _evict_if_needed(self, *, additional_size: int = 0) -> None:
+        return None
 
-    return _NoScanCache(path, max_size=CACHE_MAX_BYTES), path
+
+def _file_cache_without_scan(path: str) -> tuple[LRUCache, str]:
+    """Stands in for ``jax._src.compilation_cache.get_file_cache`` (same signature)."""
+    return _CacheWithoutScan(path, max_size=CACHE_MAX_BYTES), path
 
 
 EXTRA_WORKERS = 1
