@@ -88,12 +88,23 @@ about 10 % are noise. CPU-s is process CPU time (both threads), the steadier num
 | attention replaced by a plain projection (diagnostic) | 0.59 | 1.11 | gates + MLP + LayerNorms alone |
 | session 4, one process per variant, 20 interleaved rounds, load ≈ 11: fused QKV kept (B, T, H, d_k) vs this file, each with and without `--xla_cpu_use_onednn=true` | 5.16 / 5.18, oneDNN 5.04 / 5.17 | | paired ratios 0.99-1.02: no difference under load; not kept |
 | session 4, same, with PyTorch eager in its own process, load ≈ 10 | JAX 4.05, oneDNN 4.34, fused QKV + oneDNN 3.66, torch 1.99 | | JAX / torch paired median 1.56-2.04 under load (1.9 at load ≈ 1 in session 3) |
+| session 13 (AMD EPYC Zen 3, a niced job beside): `--xla_cpu_experimental_ynn_fusion_type` = dot / dot,reduce / dot,eltwise / -reduce, the whole update, one process each, 6 updates | 1.42 / 1.36 / 1.44 / 1.40 | | default 1.43: within noise |
+| session 13: custom VJP for softmax · V (the flash-attention backward from the saved probabilities, `dS = P ⊙ (dP − rowsum(dO ⊙ O))`) | | | paired median 0.93x (8 rounds), then 0.99x (16 rounds): not kept |
+| session 13: the W_R gradient (`bhtp,bhte->hpe`) direct, or per batch row then summed over B | 4.8 / 4.4-6.3 ms | | of a 1.4 s update: nothing to gain |
 
 Profile (XLA trace, `--xla_cpu_enable_xprof_traceme`, after these changes, per update):
 about 0.18 s forward alone but 0.9 s forward + backward: XLA:CPU spends the backward on
 transposes for weight gradients (`copy` fusions, ~120 ms), small Eigen batched dots for
 `dK = dSᵀQ`, `dV = Wᵀ dO` (~90 ms), the skew's pad / slice (~60 ms) and pads from slicing the
 fused gate products (~35 ms), next to ~330 ms of YNN matrix products.
+
+Session 13 profile of the whole update (Adam included, 1.46 s per update, per-op time summed
+over 3 updates / 3): YNN fusions (matrix products with their fused element-wise ops) 681 ms,
+layout copies (`copy_bitcast` fusions, 151 per update) 207 ms, Eigen dots 160 ms (the W_R
+gradient `dot` alone 37 ms, each behind an (H, M + 1, B·T) transpose of the position scores'
+gradient, 39 ms), the forward skew's slice 79 ms (16 MB per layer) and its pads 25 ms. The
+(B, H, T, M + T) score tensors (16 MB a layer) are what every pass moves: PyTorch takes the skew
+and the head split as strided views, XLA:CPU materialises them.
 """
 
 
