@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
@@ -27,37 +28,23 @@ Kept out when ``XLA_FLAGS`` already chooses an optimisation level."""
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
-# After XLA_FLAGS: jax reads them once, at its first import.
-from jax._src.lru_cache import LRUCache
+from taskrl.run import Run, read_metrics  # after XLA_FLAGS: jax reads them once
 
-from taskrl.run import Run, read_metrics
+JAX_CACHE_SITE = Path(__file__).parent / "jax_cache_site"
+"""The JAX cache without its eviction scan (``jax_cache_site/jax_cache_without_scan.py``) and
+the ``sitecustomize.py`` that installs it in the subprocesses the tests start."""
+sys.path.insert(0, str(JAX_CACHE_SITE))
+import jax_cache_without_scan
 
 CACHE_MIN_COMPILE_S = 0.0
 """Every compile is cached (JAX's default threshold is 1 s): a tiny trial's ~50 compiles of
 0.05-0.3 s each are most of its start-up, and a cached one loads in a few milliseconds (a
 tiny quickstart trial run twice as a subprocess here: 8.5 s, then 5.6 s)."""
-CACHE_MAX_BYTES = 4 * 2**30
+CACHE_MAX_BYTES = jax_cache_without_scan.MAX_BYTES
 """The cache's size bound (a whole session writes about 50 MB: never reached). Setting one is
 what turns on JAX's file lock around every cache read and write, so a process never reads an
-entry another one is still writing."""
-
-
-class _CacheWithoutScan(LRUCache):
-    """JAX's file cache (``jax._src.lru_cache.LRUCache``: the same files, the same lock) minus
-    its eviction scan. With a size bound, JAX's cache lists the whole directory and reads every
-    entry's access-time file on each write, holding the lock that every read of every worker
-    waits on: about 1900 writes a session over a directory that grows to 1900 entries, and a
-    reader that waits more than 10 s gives up and compiles again. The bound is never reached
-    here (:data:`CACHE_MAX_BYTES`), so skipping the scan changes nothing but the waiting.
-    ``taskrl`` subprocesses the tests start keep JAX's own cache (the same files and lock)."""
-
-    def _evict_if_needed(self, *, additional_size: int = 0) -> None:
-        return None
-
-
-def _file_cache_without_scan(path: str) -> tuple[LRUCache, str]:
-    """Stands in for ``jax._src.compilation_cache.get_file_cache`` (same signature)."""
-    return _CacheWithoutScan(path, max_size=CACHE_MAX_BYTES), path
+entry another one is still writing; the eviction scan that comes with it is skipped in every
+process of the session (``jax_cache_site/``)."""
 
 
 EXTRA_WORKERS = 1
@@ -88,19 +75,23 @@ def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator
         cache.mkdir(exist_ok=True)
     else:
         cache = tmp_path_factory.mktemp("jax_cache")
-    # A size bound turns on JAX's file lock (CACHE_MAX_BYTES); this process's cache skips the
-    # directory scan that comes with it (_file_cache_without_scan).
+    # A size bound turns on JAX's file lock (CACHE_MAX_BYTES); every process of the session
+    # skips the directory scan that comes with it: this one through install(), subprocesses
+    # through jax_cache_site/sitecustomize.py, which the PYTHONPATH below makes them load.
     settings = {"jax_compilation_cache_dir": str(cache),
                 "jax_persistent_cache_min_compile_time_secs": CACHE_MIN_COMPILE_S,
                 "jax_compilation_cache_max_size": CACHE_MAX_BYTES}
     env = {k.upper(): str(v) for k, v in settings.items()}
+    python_path = os.environ.get("PYTHONPATH")
+    env["PYTHONPATH"] = os.pathsep.join([str(JAX_CACHE_SITE), *filter(None, [python_path])])
+    env["TASKRL_TEST_JAX_CACHE_WITHOUT_SCAN"] = "1"
     old_env = {k: os.environ.get(k) for k in env}
     old = {k: getattr(jax.config, k) for k in settings}
     os.environ.update(env)
     for k, v in settings.items():
         jax.config.update(k, v)
     jax_file_cache = compilation_cache.get_file_cache
-    compilation_cache.get_file_cache = _file_cache_without_scan
+    jax_cache_without_scan.install(compilation_cache)
     compilation_cache.reset_cache()
     yield
     compilation_cache.get_file_cache = jax_file_cache
