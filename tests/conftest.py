@@ -84,7 +84,7 @@ def _jax_compilation_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator
     env = {k.upper(): str(v) for k, v in settings.items()}
     python_path = os.environ.get("PYTHONPATH")
     env["PYTHONPATH"] = os.pathsep.join([str(JAX_CACHE_SITE), *filter(None, [python_path])])
-    env["TASKRL_TEST_JAX_CACHE_WITHOUT_SCAN"] = "1"
+    env["TASKRL_TEST_JAX_CACHE_WITHOUT_SCAN"] = "1"  # the switch sitecustomize.py reads (ENV)
     old_env = {k: os.environ.get(k) for k in env}
     old = {k: getattr(jax.config, k) for k in settings}
     os.environ.update(env)
