@@ -142,7 +142,9 @@ def sb3_settings(algo: str, cfg: Any) -> tuple[dict[str, Any], dict[str, Any], l
             "n_steps": cfg.rollout_length, "batch_size": minibatch, "n_epochs": cfg.n_epochs,
             "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda, "clip_range": cfg.clip_eps,
             "clip_range_vf": cfg.value_clip, "learning_rate": cfg.lr,
-            "ent_coef": cfg.entropy_coef, "vf_coef": cfg.value_coef,
+            "ent_coef": cfg.entropy_coef,
+            # SB3 weighs E[(V − R)²], taskrl's value_loss ½ E[(V − R)²]: the same total loss.
+            "vf_coef": cfg.value_coef / 2,
             "max_grad_norm": cfg.max_grad_norm if cfg.max_grad_norm is not None else 1e10,
             "normalize_advantage": bool(cfg.scale_advantages),
             "policy_kwargs": {

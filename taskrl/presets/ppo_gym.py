@@ -15,6 +15,11 @@ as CleanRL's wrappers and the rl-zoo's ``normalize: true`` MuJoCo entries apply.
 CleanRL's learning-rate annealing and both libraries' optional reward normalisation
 (``VecNormalize(norm_reward=True)`` / ``NormalizeReward``), which have no field here.
 
+SB3's ``vf_coef`` multiplies ``F.mse_loss`` = E[(V − R)²], taskrl's ``value_coef`` the
+½ E[(V − R)²] of :func:`taskrl.agents.ppo.losses.value_loss`, so SB3's ``vf_coef=0.5`` is
+``value_coef=1.0`` here (the weight matters: both nets share one global-norm gradient clip). Until
+2026-12-22 these presets had ``value_coef=0.5``, half SB3's value-loss weight.
+
 One env (``n_envs=1``, as SB3 and CleanRL run MuJoCo), gymnasium ``-v5`` ids with their own
 time limit (1000 steps), deterministic evaluation over 5 episodes.
 """
@@ -29,7 +34,7 @@ MUJOCO_PPO = PPOConfig(
     n_envs=1, rollout_length=2048, minibatch_size=64, n_epochs=10,
     gamma=0.99, gae_lambda=0.95, lr=3e-4, adam_eps=1e-5, clip_eps=0.2, value_clip=None,
     policy_hidden=(64, 64), value_hidden=(64, 64), ortho_init=True, init_log_std=0.0,
-    scale_advantages=True, minibatch_advantage_norm=True, entropy_coef=0.0, value_coef=0.5,
+    scale_advantages=True, minibatch_advantage_norm=True, entropy_coef=0.0, value_coef=1.0,
     max_grad_norm=0.5,
     normalize_obs=True, obs_clip=10.0, eval_episodes=5,
 )

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from taskrl.agents.ppo.losses import value_loss
 from taskrl.presets import PRESETS, get_preset
 from taskrl.presets.hippo_fig2_3 import QUICK_LR
 from taskrl.presets.ppo_gym import GYM_ENVS
@@ -30,7 +31,11 @@ def test_gym_presets_registered_with_the_standard_settings() -> None:
         assert (c.n_envs * c.rollout_length, c.minibatch_size, c.n_epochs) == (2048, 64, 10)
         assert c.scale_advantages and c.minibatch_advantage_norm
         assert c.normalize_obs and c.ortho_init
-        assert (c.entropy_coef, c.value_coef, c.max_grad_norm) == (0.0, 0.5, 0.5)
+        assert (c.entropy_coef, c.max_grad_norm) == (0.0, 0.5)
+        # SB3's value term is vf_coef 0.5 × E[(V − R)²]; taskrl's value_loss is ½ E[(V − R)²]
+        v, r = np.array([0.0, 1.0, -2.0]), np.array([1.0, 3.0, 0.0])
+        assert float(c.value_coef * value_loss(v, v, r)) == pytest.approx(
+            0.5 * np.mean((v - r) ** 2))
     # the thesis settings stay on the HiPPO-chapter presets; the -quick ones (2048-step
     # batches, not the thesis' 5e4) take only a smaller learning rate
     thesis = get_preset("ppo-hopperblock")

@@ -29,6 +29,9 @@ def test_sb3_ppo_gets_the_presets_settings() -> None:
     assert kw["policy_kwargs"]["net_arch"] == {"pi": list(cfg.policy_hidden),
                                                "vf": list(cfg.value_hidden)}
     assert wrap["normalize_obs"] == cfg.normalize_obs
+    # SB3's vf_coef weighs E[(V − R)²], taskrl's value_coef ½ E[(V − R)²]; the preset is SB3's
+    # default vf_coef 0.5 in taskrl's form
+    assert kw["vf_coef"] == cfg.value_coef / 2 == 0.5
 
 
 def test_plan_shares_the_ppo_run_of_two_pairs(tmp_path: Path) -> None:
