@@ -17,8 +17,7 @@ CleanRL's learning-rate annealing and both libraries' optional reward normalisat
 
 SB3's ``vf_coef`` multiplies ``F.mse_loss`` = E[(V − R)²], taskrl's ``value_coef`` the
 ½ E[(V − R)²] of :func:`taskrl.agents.ppo.losses.value_loss`, so SB3's ``vf_coef=0.5`` is
-``value_coef=1.0`` here (the weight matters: both nets share one global-norm gradient clip). Until
-2026-12-22 these presets had ``value_coef=0.5``, half SB3's value-loss weight.
+``value_coef=1.0`` here (the weight matters: both nets share one global-norm gradient clip).
 
 One env (``n_envs=1``, as SB3 and CleanRL run MuJoCo), gymnasium ``-v5`` ids with their own
 time limit (1000 steps), deterministic evaluation over 5 episodes.
