@@ -38,7 +38,12 @@ machine (run dirs are not in git), if the file was made with the same ``--evals`
 ``--eval-episodes``; kept runs are marked ``kept_from`` (date, commit, CPU) in the JSON and named
 in the markdown. A learner's run and its peer's run of one seed always come from one invocation
 (a kept run whose partner has to be trained is trained again), so each seed's wall-clock pair is
-measured side by side. ``--fresh`` trains everything not on this machine.
+measured side by side. A run is kept (from the file or from its dir here) only if it was
+trained with the settings the run would get now — the resolved taskrl config, or SB3's kwargs and
+wrappers — compared by a digest stored with it (``config_digest``); a preset changed since is
+trained again. The digest covers settings, not code: after a change to a learner's code, use
+``--fresh``, which trains everything not on this machine. Pairs not named by ``--pairs`` keep
+their rows from the previous file (marked ``carried_from``), so a subset can be re-run alone.
 
     python benchmarks/parity.py --seeds 1 --jobs 1          # seed 0 (about 80 min on 2 cores)
     python benchmarks/parity.py --seeds 2 --jobs 1          # later: seed 1, seed 0 kept
@@ -51,6 +56,7 @@ measured side by side. ``--fresh`` trains everything not on this machine.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -58,7 +64,7 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -273,6 +279,9 @@ class RunSpec:
     run_dir: Path
     mapped_from: str | None = None
     """SB3 runs: the taskrl preset whose settings they copy."""
+    digest: str = ""
+    """:func:`config_digest` of what the run is trained with (set by :func:`attach_digests`;
+    empty: not checked)."""
 
 
 def plan_runs(pairs: list[Pair], budgets: dict[str, int], seeds: list[int], root: Path
@@ -298,12 +307,49 @@ def plan_runs(pairs: list[Pair], budgets: dict[str, int], seeds: list[int], root
     return runs, per_pair
 
 
+DIGEST_FILE = "config_digest.txt"
+"""Written into a run dir when the run ends: the digest of the settings it was trained with."""
+
+
+def run_config(spec: RunSpec, evals: int, eval_episodes: int) -> dict[str, Any]:
+    """Everything a run is trained with: taskrl's resolved config (preset, seed, budget,
+    evaluation schedule), or SB3's algorithm, constructor kwargs, wrappers and schedule."""
+    every = max(1, spec.steps // evals)
+    if spec.learner.startswith("sb3-"):
+        algo = spec.learner.removeprefix("sb3-")
+        kw, wrap, _ = sb3_settings(algo, taskrl_config(spec.mapped_from, []))
+        return {"algo": algo, "env": spec.env, "seed": spec.seed, "steps": spec.steps,
+                "eval_every": every, "eval_episodes": eval_episodes, "kwargs": kw, "wrap": wrap}
+    cfg = taskrl_config(spec.learner, [f"seed={spec.seed}", *taskrl_overrides(
+        spec.learner, spec.steps, evals, eval_episodes)])
+    return {"preset": spec.learner, "config": asdict(cfg)}
+
+
+def config_digest(settings: dict[str, Any]) -> str:
+    """A short hash of :func:`run_config`'s dict (canonical JSON)."""
+    text = json.dumps(settings, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def attach_digests(runs: dict[str, RunSpec], evals: int, eval_episodes: int
+                   ) -> dict[str, RunSpec]:
+    """``runs`` with each spec's :attr:`RunSpec.digest` set from its current settings."""
+    return {k: replace(spec, digest=config_digest(run_config(spec, evals, eval_episodes)))
+            for k, spec in runs.items()}
+
+
 def finished(spec: RunSpec) -> bool:
+    """The run's dir holds a finished run trained with the spec's settings (a finished run of
+    other settings — a preset changed since — is not: it is trained again)."""
     from taskrl.run import read_metrics
 
     rows = read_metrics(spec.run_dir) if spec.run_dir.exists() else []
-    return bool(rows) and rows[-1]["env_steps"] >= spec.steps and (spec.run_dir / "wall.json"
+    done = bool(rows) and rows[-1]["env_steps"] >= spec.steps and (spec.run_dir / "wall.json"
                                                                     ).exists()
+    if not done or not spec.digest:
+        return done
+    stored = spec.run_dir / DIGEST_FILE
+    return stored.exists() and stored.read_text().strip() == spec.digest
 
 
 def run_key(summary: dict[str, Any]) -> str:
@@ -337,8 +383,11 @@ def usable_kept(runs: dict[str, RunSpec], per_pair: dict[str, list[tuple[str, st
                 kept: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The kept summaries used for runs not finished on this machine. A learner's run and its
     peer's run of one seed always come from the same invocation (their wall clocks are
-    compared): a kept run whose partner must be trained is trained again too."""
-    use = {k: kept[k] for k, spec in runs.items() if k in kept and not finished(spec)}
+    compared): a kept run whose partner must be trained is trained again too. A kept summary
+    of other settings than the spec's (or of none: files written before summaries carried a
+    ``config_digest``) is not used."""
+    use = {k: kept[k] for k, spec in runs.items() if k in kept and not finished(spec)
+           and (not spec.digest or kept[k].get("config_digest") == spec.digest)}
     changed = True
     while changed:
         changed = False
@@ -413,7 +462,7 @@ def run_summary(spec: RunSpec) -> dict[str, Any]:
     rows = [r for r in read_metrics(spec.run_dir) if r.get("eval_return") is not None]
     wall = json.loads((spec.run_dir / "wall.json").read_text())
     return {"key": spec.key, "seed": spec.seed, "run_dir": str(spec.run_dir),
-            "wall_clock_s": wall["wall_s"],
+            "config_digest": spec.digest, "wall_clock_s": wall["wall_s"],
             "final_env_steps": rows[-1]["env_steps"], "final_eval_return": rows[-1]["eval_return"],
             "checkpoints": [{"env_steps": r["env_steps"], "eval_return": r["eval_return"]}
                             for r in rows]}
@@ -472,6 +521,21 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
     return out
 
 
+def carried_over(previous: dict[str, Any] | None, selected: list[str],
+                 known: dict[str, Any]) -> dict[str, Any]:
+    """The rows of the previous results file for pairs not run by this invocation, unchanged
+    but marked ``carried_from`` (its date, commit and CPU; a row carried before keeps its
+    mark), so running a subset of pairs updates those rows and keeps the others."""
+    if not previous:
+        return {}
+    meta = previous.get("meta") or {}
+    origin = {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
+              "cpu": (meta.get("machine") or {}).get("cpu")}
+    return {name: {**row, "carried_from": row.get("carried_from", origin)}
+            for name, row in (previous.get("pairs") or {}).items()
+            if name not in selected and name in known}
+
+
 def markdown(res: dict[str, Any]) -> str:
     def f(x: Any, d: int = 1) -> str:
         return "—" if x is None else f"{x:.{d}f}"
@@ -483,6 +547,12 @@ def markdown(res: dict[str, Any]) -> str:
     origins = sorted({(k["date"], k["git_commit"] or "?", k["cpu"] or "?")
                       for r in res["pairs"].values() for run in [*r["runs"], *r["peer_runs"]]
                       if (k := run.get("kept_from"))})
+    carried = sorted(n for n, r in res["pairs"].items() if r.get("carried_from"))
+    if carried:
+        lines[0] += (" Rows carried unchanged from the previous results file (pairs not run by "
+                     "the last invocation; their own seeds): " + ", ".join(
+                         f"{n} ({res['pairs'][n]['carried_from']['date']})" for n in carried)
+                     + ".")
     if origins:
         lines[0] += (" Runs kept from earlier results files (their run dirs were not on this "
                      "machine; each with its partner run): " + "; ".join(
@@ -691,15 +761,24 @@ def main(argv: list[str] | None = None) -> int:
 
     root = Path(args.root)
     runs, per_pair = plan_runs(pairs, budgets, args.seed_list, root)
-    previous = None if args.fresh else previous_results(args.name, args.out_dir)
-    kept = usable_kept(runs, per_pair, kept_runs(previous, args.evals, args.eval_episodes))
+    runs = attach_digests(runs, args.evals, args.eval_episodes)
+    previous = previous_results(args.name, args.out_dir)
+    candidates = {} if args.fresh else kept_runs(previous, args.evals, args.eval_episodes)
+    kept = usable_kept(runs, per_pair, candidates)
+    stale = sorted(k for k in runs if k in candidates and k not in kept and not finished(runs[k])
+                   and candidates[k].get("config_digest") != runs[k].digest)
     trials, settings = make_trials(runs, args.evals, args.eval_episodes, args.torch_threads,
                                    kept)
     print(f"parity: {len(trials)} runs to train ({len(runs) - len(trials) - len(kept)} already "
-          f"finished here, {len(kept)} kept from {args.name}.json)", flush=True)
+          f"finished here, {len(kept)} kept from {args.name}.json"
+          + (f"; {len(stale)} there trained with other settings: {', '.join(stale)}"
+             if stale else "") + ")", flush=True)
     t0 = time.time()
+    by_dir = {spec.run_dir: spec for spec in runs.values()}
+
     def record_wall(r: Any) -> None:  # as each run ends, so a later kill loses nothing
         (r.trial.run_dir / "wall.json").write_text(json.dumps({"wall_s": r.wall_s}))
+        (r.trial.run_dir / DIGEST_FILE).write_text(by_dir[Path(r.trial.run_dir)].digest)
 
     results = run_trials(SWEEP_BACKENDS.make(args.backend, jobs=args.jobs), trials,
                          on_done=record_wall)
@@ -722,7 +801,9 @@ def main(argv: list[str] | None = None) -> int:
                "wallclock_ratio_vs_peer": "mean wall clock of taskrl's runs / of the peer's "
                "(whole process: start-up, compilation, training, evaluation), runs queued "
                "side by side on the sweep backend"},
-           "pairs": summarise(pairs, runs, per_pair, args.eval_episodes, settings, kept)}
+           "pairs": carried_over(previous, names, PAIRS) | summarise(
+               pairs, runs, per_pair, args.eval_episodes, settings, kept)}
+    res["pairs"] = {n: res["pairs"][n] for n in PAIRS if n in res["pairs"]}
     write_results(args.name, res, markdown(res), out_dir=args.out_dir)
     print(markdown(res))
     return 0

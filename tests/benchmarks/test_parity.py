@@ -92,3 +92,42 @@ def test_runs_of_the_results_file_stand_in_for_missing_dirs_with_their_partner(
     res = {"seeds": [0, 1], "eval_episodes": 5, "jobs": 1, "backend": "local",
            "pairs": {pair.name: rows}}
     assert "2026-12-16 (commit abc1234, X)" in parity.markdown(res)
+
+
+def test_a_run_of_other_settings_is_not_kept(tmp_path: Path) -> None:
+    """Kept runs (in the results file or finished here) must have been trained with the settings
+    the run would get now: a changed preset (here a different eval schedule) trains again."""
+    pair = parity.PAIRS["vmpo-invertedpendulum"]
+    budgets = {pair.name: 1000}
+    runs, per_pair = parity.plan_runs([pair], budgets, [0], tmp_path / "runs")
+    now = parity.attach_digests(runs, 10, 5)
+    other = parity.attach_digests(runs, 4, 5)
+    key = next(iter(runs))
+    assert now[key].digest and now[key].digest != other[key].digest
+    assert now[key].digest == parity.attach_digests(runs, 10, 5)[key].digest  # deterministic
+    for spec in other.values():
+        _finish(spec, 100.0, 1.0)
+        (spec.run_dir / parity.DIGEST_FILE).write_text(spec.digest)
+    assert all(parity.finished(s) for s in other.values())
+    assert not any(parity.finished(s) for s in now.values())  # finished with other settings
+    summaries = {k: parity.run_summary(s) for k, s in other.items()}
+    for spec in other.values():
+        (spec.run_dir / "wall.json").unlink()  # not finished here: only the summaries remain
+    assert parity.usable_kept(now, per_pair, summaries) == {}
+    assert set(parity.usable_kept(other, per_pair, summaries)) == set(runs)
+    legacy = {k: {key: v for key, v in s.items() if key != "config_digest"}
+              for k, s in summaries.items()}
+    assert parity.usable_kept(other, per_pair, legacy) == {}  # no digest: not checkable
+
+
+def test_pairs_not_run_keep_their_rows(tmp_path: Path) -> None:
+    previous = {"meta": {"date": "2026-12-16", "git_commit": "abc", "machine": {"cpu": "X"}},
+                "pairs": {"sac-halfcheetah": {"runs": [], "peer_runs": []},
+                          "ppo-hopper": {"runs": [], "peer_runs": []},
+                          "gone-pair": {"runs": [], "peer_runs": []}}}
+    out = parity.carried_over(previous, ["ppo-hopper"], parity.PAIRS)
+    assert set(out) == {"sac-halfcheetah"}
+    assert out["sac-halfcheetah"]["carried_from"]["date"] == "2026-12-16"
+    again = parity.carried_over({"meta": {"date": "2026-12-22"}, "pairs": out}, [], parity.PAIRS)
+    assert again["sac-halfcheetah"]["carried_from"]["date"] == "2026-12-16"
+    assert parity.carried_over(None, [], parity.PAIRS) == {}
