@@ -76,26 +76,33 @@ def gaussian_kl_std(
     return 0.5 * jnp.sum(ratio + (mean_p - mean_q) ** 2 / std_q**2 - 1.0 - jnp.log(ratio), axis=-1)
 
 
-def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:
+def tanh_log_det_jacobian(u: jax.Array, eps: float | None = None) -> jax.Array:
     """Σ_i log |d tanh(u_i)/du_i| = Σ_i log(1 − tanh(u_i)²), written stably as
-    Σ_i 2 (log 2 − u_i − softplus(−2 u_i)); ``(..., d) → (...)``."""
+    Σ_i 2 (log 2 − u_i − softplus(−2 u_i)); ``(..., d) → (...)``. With ``eps``, instead
+    Σ_i log(1 − tanh(u_i)² + eps), as rlkit's ``TanhNormal`` (the Generalized Hindsight code)
+    and Stable-Baselines3's ``SquashedDiagGaussianDistribution`` compute it (both eps = 1e-6):
+    bounded by log eps per dimension, and flat in u once the action saturates."""
+    if eps is not None:
+        return jnp.sum(jnp.log(1.0 - jnp.tanh(u) ** 2 + eps), axis=-1)
     return jnp.sum(2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u)), axis=-1)
 
 
 def tanh_gaussian_sample(
-    key: jax.Array, mean: jax.Array, log_std: jax.Array
+    key: jax.Array, mean: jax.Array, log_std: jax.Array, logdet_eps: float | None = None
 ) -> tuple[jax.Array, jax.Array]:
     """Reparameterised a = tanh(u), u = μ + σ ε, ε ~ N(0, I) (SAC, Haarnoja et al. 2018,
     Appendix C): returns ``(a, log π(a))`` with log π(a) = log N(u; μ, σ²) − Σ log(1 − tanh²u),
-    ``a: (..., d)``, ``log π: (...)``."""
+    ``a: (..., d)``, ``log π: (...)``; ``logdet_eps`` as in :func:`tanh_log_det_jacobian`."""
     eps = jax.random.normal(key, mean.shape)
     u = mean + jnp.exp(log_std) * eps
-    return jnp.tanh(u), gaussian_log_prob_from_noise(eps, log_std) - tanh_log_det_jacobian(u)
+    return jnp.tanh(u), (gaussian_log_prob_from_noise(eps, log_std)
+                         - tanh_log_det_jacobian(u, logdet_eps))
 
 
 def tanh_gaussian_log_prob(a: jax.Array, mean: jax.Array, log_std: jax.Array,
-                           eps: float = 1e-6) -> jax.Array:
+                           eps: float = 1e-6, logdet_eps: float | None = None) -> jax.Array:
     """log π(a) of the tanh-squashed Gaussian at a given action ``a`` ∈ (−1, 1)^d, through
-    u = atanh(a) (clipped to ±(1 − ``eps``) so that actions on the boundary stay finite)."""
+    u = atanh(a) (clipped to ±(1 − ``eps``) so that actions on the boundary stay finite);
+    ``logdet_eps`` as in :func:`tanh_log_det_jacobian`."""
     u = jnp.arctanh(jnp.clip(a, -1.0 + eps, 1.0 - eps))
-    return gaussian_log_prob(u, mean, log_std) - tanh_log_det_jacobian(u)
+    return gaussian_log_prob(u, mean, log_std) - tanh_log_det_jacobian(u, logdet_eps)

@@ -87,6 +87,24 @@ def test_tanh_log_det_is_stable_and_exact() -> None:
     assert bool(jnp.isfinite(tanh_log_det_jacobian(u)).all())  # naive form is −inf at ±30
 
 
+def test_tanh_log_det_with_eps_is_rlkit_and_sb3s_bounded_form() -> None:
+    u = jnp.array([[0.0, 0.5, -2.0], [3.0, -1.0, 1.0]])  # float32 1 − tanh² is coarse beyond
+    # hand case: log(1 − tanh²u + 1e-6) per dimension
+    want = np.log(1.0 - np.tanh(np.asarray(u, np.float64)) ** 2 + 1e-6).sum(-1)
+    np.testing.assert_allclose(tanh_log_det_jacobian(u, 1e-6), want, rtol=1e-5)
+    # bounded below by log eps per dimension, where the exact form keeps falling
+    sat = jnp.full((1, 3), 30.0)
+    assert float(tanh_log_det_jacobian(sat, 1e-6)[0]) >= 3 * math.log(1e-6) - 1e-3
+    assert float(tanh_log_det_jacobian(sat)[0]) < 3 * math.log(1e-6) - 100.0
+    # and flat there: no gradient pushes a saturated action back
+    grad = jax.grad(lambda x: tanh_log_det_jacobian(x, 1e-6).sum())(sat)
+    assert float(jnp.abs(grad).max()) < 1e-6
+    # unsaturated, the two forms agree
+    small = jnp.array([[0.1, -0.3, 0.7]])
+    np.testing.assert_allclose(tanh_log_det_jacobian(small, 1e-6), tanh_log_det_jacobian(small),
+                               atol=1e-5)
+
+
 def test_tanh_gaussian_sample_density() -> None:
     key = jax.random.PRNGKey(3)
     mean, log_std = jnp.array([[0.2, -0.5], [1.0, 0.0]]), jnp.array([[-0.5, 0.1], [0.0, -1.0]])

@@ -101,7 +101,8 @@ class SACAgent(JittedOffPolicyAgent):
     def _entropy_bonus_impl(self, state: SACState, obs: jax.Array, task: jax.Array,
                             actions: jax.Array) -> jax.Array:
         mean, log_std = self.policy.apply(state.actor, obs, task)
-        logp = tanh_gaussian_log_prob(actions, mean, log_std)
+        logp = tanh_gaussian_log_prob(actions, mean, log_std,
+                                      logdet_eps=self.hp.tanh_logdet_eps)
         return -jnp.exp(state.log_alpha) * logp
 
     # ---- learning ---------------------------------------------------------------------
@@ -117,7 +118,8 @@ class SACAgent(JittedOffPolicyAgent):
 
         # Critic (soft Bellman backup with the target network).
         next_mean, next_log_std = self.policy.apply(state.actor, batch["next_obs"], z)
-        next_a, next_logp = sample_tanh_gaussian(next_mean, next_log_std, k_next)
+        next_a, next_logp = sample_tanh_gaussian(next_mean, next_log_std, k_next,
+                                                 hp.tanh_logdet_eps)
         next_q = self.q.apply(state.target_critic, batch["next_obs"], z, next_a)
 
         def q_loss_fn(critic):
@@ -133,7 +135,7 @@ class SACAgent(JittedOffPolicyAgent):
         # Actor (reparameterised, against the current critic before this step's update).
         def pi_loss_fn(actor):
             mean, log_std = self.policy.apply(actor, obs, z)
-            a_new, logp = sample_tanh_gaussian(mean, log_std, k_new)
+            a_new, logp = sample_tanh_gaussian(mean, log_std, k_new, hp.tanh_logdet_eps)
             q_new = self.q.apply(state.critic, obs, z, a_new)
             return actor_loss(q_new, logp, alpha), logp
 

@@ -16,3 +16,9 @@ class SACHyperparams(OffPolicyHyperparams):
     """Initial entropy temperature α (tuned automatically towards the target entropy)."""
     target_entropy: float | None = None
     """Target entropy H̄ of the temperature loss; None = −|A| (Haarnoja et al. 2018)."""
+    tanh_logdet_eps: float | None = None
+    """None: the tanh squashing's log-det Σ log(1 − tanh²u) in log π exactly (written stably);
+    a number ε: Σ log(1 − tanh²u + ε), as rlkit (the Generalized Hindsight code) and
+    Stable-Baselines3 compute it with ε = 1e-6 — bounded, and flat once an action saturates,
+    so the entropy term stops pushing saturated actions back
+    (:func:`taskrl.distributions.tanh_log_det_jacobian`)."""

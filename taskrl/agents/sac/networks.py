@@ -36,8 +36,8 @@ class Policy(nn.Module):
 
 
 def sample_tanh_gaussian(
-    mean: jax.Array, log_std: jax.Array, key: jax.Array
+    mean: jax.Array, log_std: jax.Array, key: jax.Array, logdet_eps: float | None = None
 ) -> tuple[jax.Array, jax.Array]:
     """Reparameterised a = tanh(u), u ~ N(mean, std); returns ``(a, log π(a))``
     (:func:`taskrl.distributions.tanh_gaussian_sample`)."""
-    return tanh_gaussian_sample(key, mean, log_std)
+    return tanh_gaussian_sample(key, mean, log_std, logdet_eps)
