@@ -540,6 +540,7 @@ FIELD_RANGES: dict[str, Range] = {
     "hidden": POSITIVE, "tau": UNIT_OPEN_LOW, "n_candidates": POSITIVE, "cache_size": POSITIVE,
     "n_relabels": NON_NEGATIVE, "steps_per_loop": POSITIVE, "updates_per_loop": NON_NEGATIVE,
     "replay_size": POSITIVE, "warmup_steps": NON_NEGATIVE, "init_alpha": POSITIVE,
+    "tanh_logdet_eps": POSITIVE,
     "eval_tasks": NON_NEGATIVE,
     "target_entropy": ANY, "policy_noise": NON_NEGATIVE, "noise_clip": NON_NEGATIVE,
     "policy_delay": POSITIVE, "exploration_noise": NON_NEGATIVE,
