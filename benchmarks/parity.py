@@ -361,6 +361,13 @@ def run_key(summary: dict[str, Any]) -> str:
     return f"{tag}/{steps.removeprefix('steps')}/{seed}"
 
 
+def file_origin(results: dict[str, Any]) -> dict[str, Any]:
+    """A results file's date, commit and CPU: the ``kept_from`` / ``carried_from`` mark."""
+    meta = results.get("meta") or {}
+    return {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
+            "cpu": (meta.get("machine") or {}).get("cpu")}
+
+
 def kept_runs(previous: dict[str, Any] | None, evals: int, eval_episodes: int
               ) -> dict[str, dict[str, Any]]:
     """Finished runs of the previous results file, by key, that may stand in for runs whose dirs
@@ -370,9 +377,7 @@ def kept_runs(previous: dict[str, Any] | None, evals: int, eval_episodes: int
     if not previous or previous.get("evals") != evals \
             or previous.get("eval_episodes") != eval_episodes:
         return {}
-    meta = previous.get("meta") or {}
-    origin = {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
-              "cpu": (meta.get("machine") or {}).get("cpu")}
+    origin = file_origin(previous)
     summaries = {run_key(r): {**r, "key": run_key(r)}
                  for row in (previous.get("pairs") or {}).values()
                  for r in [*row.get("runs", []), *row.get("peer_runs", [])]}
@@ -528,9 +533,7 @@ def carried_over(previous: dict[str, Any] | None, selected: list[str],
     mark), so running a subset of pairs updates those rows and keeps the others."""
     if not previous:
         return {}
-    meta = previous.get("meta") or {}
-    origin = {"date": meta.get("date"), "git_commit": meta.get("git_commit"),
-              "cpu": (meta.get("machine") or {}).get("cpu")}
+    origin = file_origin(previous)
     return {name: {**row, "carried_from": row.get("carried_from", origin)}
             for name, row in (previous.get("pairs") or {}).items()
             if name not in selected and name in known}
