@@ -157,6 +157,8 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
         if not is_registered(self.env) and self.relabeler != "none":
             raise TaskRLError(f"env={self.env!r} is a gymnasium env (one task, its own reward): "
                               "only relabeler=none applies")
+        if self.rlkit_init and self.torch_init:
+            raise TaskRLError("rlkit_init and torch_init are both true; set one of them")
         return self
 
 

@@ -29,11 +29,21 @@ class OffPolicyHyperparams:
     rlkit_init: bool = False
     """Initialise the networks as rlkit (the Generalized Hindsight code) does: hidden weights
     U(±1/√width), hidden biases 0.1, output layer U(±1e-3) for the SAC policy and U(±3e-3)
-    for Q and the TD3 policy (:class:`taskrl.nets.mlp.MLP`); false: Flax's defaults."""
+    for Q and the TD3 policy (:class:`taskrl.nets.mlp.MLP`); false: Flax's defaults
+    (LeCun-normal weights, zero biases), unless ``torch_init``."""
+    torch_init: bool = False
+    """Initialise every layer as ``torch.nn.Linear`` does (Stable-Baselines3's nets): weights
+    and biases U(±1/√fan_in), a third of Flax's weight variance. Not with ``rlkit_init``."""
     bf16_matmul: bool = False
     """Compute the network layers in bfloat16 (parameters, optimiser and losses stay float32).
     On this project's CPU XLA runs bf16 matmuls no faster than float32 (no AMX path;
     benchmarks/gh_vectorized.py measures it), so it is off by default."""
+
+    def init_scheme(self) -> str:
+        """The networks' initialisation (:data:`taskrl.nets.mlp.INIT_SCHEMES`)."""
+        if self.rlkit_init and self.torch_init:
+            raise ValueError("rlkit_init and torch_init are both set; choose one")
+        return "rlkit" if self.rlkit_init else "torch" if self.torch_init else "flax"
 
     def compute_dtype(self) -> Any:
         """The layers' computation dtype: bfloat16 with ``bf16_matmul``, else None (float32)."""

@@ -290,3 +290,22 @@ def test_bf16_layers_keep_float32_parameters_and_outputs() -> None:
     metrics = agent.update_many(bandit_batches(np.random.default_rng(0), 4, 32))
     assert all(np.isfinite(v) for v in metrics.values())
     assert agent.value(OBS1, Z_GRID).dtype == np.float32
+
+
+def test_torch_init_is_torch_linears_default() -> None:
+    """``torch_init``: every layer's weights and biases U(±1/√fan_in), fan_in the layer's input
+    width (torch.nn.Linear, SB3's nets), for the policy and both Q networks."""
+    hp = SACHyperparams(hidden=(64, 48), torch_init=True)
+    agent = SACAgent(5, 2, 6, hp, seed=0)
+    for net, in_dim in ((agent.state.actor, 5 + 6), (agent.state.critic, 5 + 6 + 2)):
+        for mlp in ("MLP_0", "MLP_1") if net is agent.state.critic else ("MLP_0",):
+            params = net["params"][mlp]
+            fan_ins = (in_dim, *hp.hidden)
+            for i, fan_in in enumerate(fan_ins):
+                bound = 1 / np.sqrt(fan_in)
+                kernel = np.abs(np.asarray(params[f"Dense_{i}"]["kernel"]))
+                bias = np.abs(np.asarray(params[f"Dense_{i}"]["bias"]))
+                assert kernel.max() <= bound and 0 < bias.max() <= bound
+                assert kernel.max() > 0.9 * bound  # uniform, ≥ 96 draws: reaches the bound
+    with pytest.raises(ValueError, match="choose one"):
+        SACAgent(5, 2, 6, SACHyperparams(hidden=(8,), torch_init=True, rlkit_init=True), 0)

@@ -41,8 +41,8 @@ class SACAgent(JittedOffPolicyAgent):
         self.target_entropy = (-float(act_dim) if hp.target_entropy is None
                                else float(hp.target_entropy))
         dtype = hp.compute_dtype()
-        self.policy = Policy(hp.hidden, act_dim, hp.rlkit_init, dtype)
-        self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
+        self.policy = Policy(hp.hidden, act_dim, hp.init_scheme(), dtype)
+        self.q = TwinQ(hp.hidden, hp.init_scheme(), dtype)
         self.opt = optax.adam(hp.lr)
         self._setup((obs_dim, act_dim, task_dim, hp), seed)
         (self._entropy_bonus,) = shared_functions(

@@ -23,13 +23,13 @@ class Policy(nn.Module):
 
     hidden: Sequence[int]
     act_dim: int
-    rlkit_init: bool = False
+    weight_init: str = "flax"
     dtype: Any = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, z: jax.Array) -> tuple[jax.Array, jax.Array]:
         # rlkit's TanhGaussianPolicy: mean and log-std heads U(±1e-3).
-        out = MLP(self.hidden, 2 * self.act_dim, rlkit_init=self.rlkit_init, out_scale=1e-3,
+        out = MLP(self.hidden, 2 * self.act_dim, weight_init=self.weight_init, out_scale=1e-3,
                   dtype=self.dtype)(concat(obs, z))
         mean, log_std = jnp.split(out, 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)

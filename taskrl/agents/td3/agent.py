@@ -42,8 +42,8 @@ class TD3Agent(JittedOffPolicyAgent):
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.task_dim, self.hp = obs_dim, act_dim, task_dim, hp
         dtype = hp.compute_dtype()
-        self.policy = DeterministicPolicy(hp.hidden, act_dim, hp.rlkit_init, dtype)
-        self.q = TwinQ(hp.hidden, hp.rlkit_init, dtype)
+        self.policy = DeterministicPolicy(hp.hidden, act_dim, hp.init_scheme(), dtype)
+        self.q = TwinQ(hp.hidden, hp.init_scheme(), dtype)
         self.opt = optax.adam(hp.lr)
         self._setup((obs_dim, act_dim, task_dim, hp), seed)
 

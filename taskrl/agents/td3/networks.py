@@ -20,11 +20,11 @@ class DeterministicPolicy(nn.Module):
 
     hidden: Sequence[int]
     act_dim: int
-    rlkit_init: bool = False
+    weight_init: str = "flax"
     dtype: Any = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, z: jax.Array) -> jax.Array:
         # rlkit's TanhMlpPolicy: output layer U(±3e-3).
-        return jnp.tanh(MLP(self.hidden, self.act_dim, rlkit_init=self.rlkit_init,
+        return jnp.tanh(MLP(self.hidden, self.act_dim, weight_init=self.weight_init,
                             out_scale=3e-3, dtype=self.dtype)(concat(obs, z)))
