@@ -11,8 +11,10 @@ learner batch 128, inputs of width 64 (``taskrl.nets.gtrxl.GTrXL`` defaults).
    background load and paired ratios are per round: ``shift`` (default, skewed relative
    scores), ``shift, oneDNN`` (``XLA_FLAGS=--xla_cpu_use_onednn=true``), ``table``
    (relative-embedding table), ``shift`` under ``jax.default_matmul_precision("float32")``,
-   and, with PyTorch importable, the same architecture in PyTorch eager (2 threads). Goal
-   (issue 9): ``learner_seconds_per_update`` ≤ ``torch_eager_seconds_per_update``.
+   ``shift, 4 micro-batches`` (the V-MPO learner with ``learner_microbatches=4``, as the
+   thesis-size presets train: the figure ``learner_seconds_per_update``), and, with PyTorch
+   importable, the same architecture in PyTorch eager (2 threads). Goal (issue 9):
+   ``learner_seconds_per_update`` ≤ ``torch_eager_seconds_per_update``.
 2. **XLA flags**: the learner is rerun in subprocesses under other ``XLA_FLAGS`` and on one
    core (``sched_setaffinity``), fewer repeats.
 3. **Acting**: 16 parallel envs, three segments of 64 steps. ``cached``: ``GTrXL.step`` on the
@@ -128,13 +130,20 @@ def _learner_batch(seed: int = 0):
     return x, memory, valid, resets
 
 
-def _jax_learner(rel_pos: str = "shift", precision: str | None = None):
-    """Returns ``(update, forward)`` closures, each running one call to completion."""
+def _jax_learner(rel_pos: str = "shift", precision: str | None = None, microbatches: int = 1):
+    """Returns ``(update, forward)`` closures, each running one call to completion.
+
+    ``microbatches`` k > 1: the V-MPO learner's way with ``learner_microbatches=k``
+    (:mod:`taskrl.nets.microbatch`): features in k chunks without gradient, the loss's
+    gradient with respect to them on the whole batch, then each chunk recomputed and pulled
+    back (one forward pass more than k = 1; the V-MPO learner needs that pass anyway, for its
+    values)."""
     import jax
     import jax.numpy as jnp
     import optax
 
     from taskrl.nets.gtrxl import GTrXL
+    from taskrl.nets.microbatch import chunked_apply, chunked_vjp
 
     model = GTrXL(L, D, H, MLP_RATIO, M, rel_pos=rel_pos)  # type: ignore[arg-type]
     x, memory, valid, resets = map(jnp.asarray, _learner_batch())
@@ -145,8 +154,18 @@ def _jax_learner(rel_pos: str = "shift", precision: str | None = None):
         out, _, _ = model.apply(p, x, memory, valid, resets)
         return jnp.mean(out**2)
 
+    def features(p, *a):
+        return model.apply(p, *a)[0]
+
+    inputs, axes = (x, memory, valid, resets), (0, 1, 0, 0)
+
+    def grad_chunked(p):
+        h = jax.lax.stop_gradient(chunked_apply(features, p, inputs, axes, microbatches))
+        value, g_h = jax.value_and_grad(lambda f: jnp.mean(f**2))(h)
+        return value, chunked_vjp(features, p, inputs, axes, g_h, microbatches)
+
     def step(p, s):
-        value, grads = jax.value_and_grad(loss)(p)
+        value, grads = (jax.value_and_grad(loss)(p) if microbatches == 1 else grad_chunked(p))
         updates, s = opt.update(grads, s, p)
         return optax.apply_updates(p, updates), s, value
 
@@ -255,6 +274,10 @@ def _torch_learner():
     return update, torch.__version__
 
 
+MICRO = "shift, 4 micro-batches"
+"""The variant the thesis-size presets train with (``learner_microbatches=4``): the learner's
+figure ``learner_seconds_per_update``; ``shift`` is the same update in one batch."""
+
 ONEDNN_FLAGS = "--xla_cpu_use_onednn=true"
 """XLA:CPU with oneDNN for dots (and the fusions oneDNN takes), the learner variant that
 ``taskrl`` users can opt into with ``XLA_FLAGS``."""
@@ -264,6 +287,7 @@ def _learner_variants(with_torch: bool, variants: bool) -> dict[str, dict]:
     """Worker specs: ``{name: {"kind": ..., "env": {...}}}``; ``shift`` (default flags) first."""
     out: dict[str, dict] = {
         "shift": {"kind": "shift", "env": {}},
+        MICRO: {"kind": "shift-mb4", "env": {}},
         "shift, oneDNN": {"kind": "shift", "env": {"XLA_FLAGS": ONEDNN_FLAGS}},
     }
     if variants:
@@ -282,7 +306,8 @@ def _worker(kind: str) -> int:
         forward = None
     else:
         rel_pos = "table" if kind == "table" else "shift"
-        update, forward = _jax_learner(rel_pos, "float32" if kind == "shift-f32" else None)
+        update, forward = _jax_learner(rel_pos, "float32" if kind == "shift-f32" else None,
+                                       4 if kind == "shift-mb4" else 1)
         import jax
 
         version = jax.__version__
@@ -367,6 +392,9 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
             out["shift"]["seconds_per_update"] / out["pytorch eager"]["seconds_per_update"]
         )
         res["jax_over_torch_paired_median"] = res["over_torch_paired_median"]["shift"]
+        res["micro_over_torch_paired_median"] = res["over_torch_paired_median"][MICRO]
+        res["micro_over_one_batch_paired_median"] = _median(
+            [a / b for a, b in zip(wall[MICRO], wall["shift"], strict=True)])
     return res
 
 
@@ -489,13 +517,15 @@ def _markdown(res: dict) -> str:
     lines += [
         "",
         (f"Forward pass alone (shift): {lr['forward_only_seconds']:.3f} s. Goal: update "
-         f"{goal}: **{met}** ({res['learner_seconds_per_update']:.3f} s). Each variant runs "
+         f"({res.get('learner_variant', 'shift')}, the thesis presets' learner) {goal}: **{met}** ({res['learner_seconds_per_update']:.3f} s). Each variant runs "
          "in its own process, timed round-robin."),
     ]
     if "jax_over_torch_seconds" in lr:
         lines.append(
-            f"JAX / PyTorch eager, same loop: {lr['jax_over_torch_seconds']:.2f}x the time "
-            f"(paired median {lr['jax_over_torch_paired_median']:.2f}x)."
+            f"JAX (one batch) / PyTorch eager, same loop: {lr['jax_over_torch_seconds']:.2f}x "
+            f"the time (paired median {lr['jax_over_torch_paired_median']:.2f}x); "
+            f"{MICRO} / PyTorch eager: paired median {lr['micro_over_torch_paired_median']:.2f}x, "
+            f"/ one batch: {lr['micro_over_one_batch_paired_median']:.2f}x."
         )
     if res.get("flags"):
         lines += ["", "| learner, subprocess | s / update | CPU-s | load before |",
@@ -563,9 +593,12 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     res["learner"] = bench_learner(3 if quick else args.repeats, with_torch=not args.no_torch,
                                    variants=not quick)
-    main_v = res["learner"]["variants"]["shift"]
+    main_v = res["learner"]["variants"][MICRO]
+    res["learner_variant"] = MICRO
     res["learner_seconds_per_update"] = main_v["seconds_per_update"]
     res["learner_samples_per_s"] = main_v["samples_per_s"]
+    res["learner_one_batch_seconds_per_update"] = (
+        res["learner"]["variants"]["shift"]["seconds_per_update"])
     torch_v = res["learner"]["variants"].get("pytorch eager")
     res["torch_eager_seconds_per_update"] = torch_v["seconds_per_update"] if torch_v else None
     onednn = res["learner"]["variants"]["shift, oneDNN"]

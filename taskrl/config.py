@@ -224,6 +224,9 @@ class VMPOConfig(RunConfig, VMPOHyperparams):
             raise TaskRLError(f"core={self.core!r} is unknown; valid: gtrxl, gru, mlp")
         if self.core == "gtrxl" and self.d_model % self.num_heads:
             raise TaskRLError(f"d_model={self.d_model} must be a multiple of num_heads={self.num_heads}")
+        if self.batch_size % self.learner_microbatches:
+            raise TaskRLError(f"learner_microbatches={self.learner_microbatches} must divide "
+                              f"batch_size={self.batch_size}")
         return self
 
 
@@ -548,6 +551,7 @@ FIELD_RANGES: dict[str, Range] = {
     "policy_delay": POSITIVE, "exploration_noise": NON_NEGATIVE,
     # VMPOConfig, V-MPO
     "multiplier_lr": POSITIVE, "t_target": POSITIVE, "segment_length": POSITIVE,
+    "learner_microbatches": POSITIVE,
     "eta_init": POSITIVE, "alpha_mu_init": POSITIVE, "alpha_sigma_init": POSITIVE,
     "eps_eta": POSITIVE, "eps_alpha_mu": POSITIVE, "eps_alpha_sigma": POSITIVE,
     "top_fraction": UNIT_OPEN_LOW, "replay_ratio": POSITIVE, "popart_beta": UNIT_OPEN_LOW,

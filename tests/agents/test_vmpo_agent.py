@@ -78,3 +78,60 @@ def test_bootstrap_value_single_head_ignores_task_ids():
     obs = np.ones((N, OBS), np.float32)
     v = ag.bootstrap_value(obs, (), np.array([0, 4, 9], np.int32))
     np.testing.assert_allclose(v, v[0])
+
+
+# ---- learner_microbatches: the same update computed in chunks of the batch ------------------
+def _learner_batch(rng: np.random.Generator, b: int, n: int) -> dict[str, np.ndarray]:
+    return {
+        "obs": rng.normal(size=(b, n + 1, OBS)).astype(np.float32),
+        "actions": rng.normal(size=(b, n + 1, ACT)).astype(np.float32),
+        "rewards": rng.normal(size=(b, n + 1)).astype(np.float32),
+        "dones": rng.random((b, n + 1)) < 0.1,
+        "resets": rng.random((b, n + 1)) < 0.1,
+        "task_ids": rng.integers(0, K, (b, n + 1)),
+    }
+
+
+@pytest.mark.parametrize("core", sorted(CORES))
+def test_microbatched_learner_step_equals_the_full_batch_step(core):
+    """Two learner steps with ``learner_microbatches`` 2 and 4 give the parameters, the
+    multipliers, the PopArt statistics and the losses of the full-batch step (float32 summation
+    order aside), from a core state with history in it (GTrXL memory is batch axis 1).
+    Adam turns float noise in a near-zero gradient entry into up to a few % of a step
+    (lr 1e-4), so parameters are compared to 2e-5; a wrong gradient moves entries by ≈ lr
+    per step. tests/nets/test_microbatch.py compares the gradients themselves."""
+    net = VMPONetwork(ACT, core, CORES[core], head_hidden=16, num_tasks=K)
+    rng = np.random.default_rng(0)
+    b, n = 8, 5
+    batches = [_learner_batch(rng, b, n) for _ in range(2)]
+    warm = VMPOAgent(OBS, ACT, net, VMPOHyperparams(), seed=1)
+    core_state = warm.initial_core_state(b)
+    _, core_state = warm.act(rng.normal(size=(b, OBS)).astype(np.float32), core_state,
+                             np.zeros(b, bool), rng)
+    results = {}
+    for k in (1, 2, 4):
+        ag = VMPOAgent(OBS, ACT, net, VMPOHyperparams(learner_microbatches=k,
+                                                     multiplier_lr=1e-2), seed=0)
+        infos = [ag.learn(batch, core_state) for batch in batches]
+        results[k] = (jax.tree_util.tree_leaves((ag.state.params, ag.state.multipliers,
+                                                 ag.state.popart)), infos)
+    leaves1, infos1 = results[1]
+    moved = max(float(np.max(np.abs(np.asarray(a) - np.asarray(c)))) for a, c in zip(
+        leaves1, jax.tree_util.tree_leaves(VMPOAgent(OBS, ACT, net, VMPOHyperparams(), 0)
+                                           .state.params), strict=False))
+    assert moved > 1e-5  # the steps changed the parameters
+    for k in (2, 4):
+        leaves, infos = results[k]
+        for a, c in zip(leaves1, leaves, strict=True):
+            np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=2e-5)
+        for i1, ik in zip(infos1, infos, strict=True):
+            assert ik["loss"] == pytest.approx(i1["loss"], rel=1e-4, abs=1e-6)
+            assert ik["top_count"] == i1["top_count"]
+
+
+def test_microbatches_must_divide_the_batch():
+    from taskrl.config import VMPOConfig
+    from taskrl.errors import TaskRLError
+
+    with pytest.raises(TaskRLError, match="learner_microbatches=3 must divide batch_size=64"):
+        VMPOConfig(batch_size=64, learner_microbatches=3).validate()

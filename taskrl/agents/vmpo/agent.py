@@ -7,6 +7,9 @@ The learner step (Algorithm 2, lines 7-9) on a batch of segments:
 3. the loss of Eq. 2.4 on normalised values/targets, with advantages (G − V)/σ_task so that
    the temperature sees one scale for every task; KL terms against π_old (thesis 003 Eq. 2.9-2.11);
 4. Adam on (θ, φ, η, α_μ, α_Σ) (a second Adam for the multipliers with ``multiplier_lr``); π_old ← π every ``t_target`` learner steps (line 3 / 4).
+
+With ``learner_microbatches`` k > 1 the memory core runs over the batch in k chunks
+(:mod:`taskrl.nets.microbatch`): the same update, computed chunk by chunk.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from taskrl.agents.vmpo.losses import (
     vmpo_loss,
 )
 from taskrl.agents.vmpo.networks import VMPONetwork
+from taskrl.nets.microbatch import chunked_apply, chunked_vjp
 from taskrl.nets.popart import (
     PopArtState,
     init_popart,
@@ -164,9 +168,22 @@ class VMPOAgent:
         n = obs.shape[1] - 1
         rewards, dones, actions = batch["rewards"][:, :n], batch["dones"][:, :n], batch["actions"][:, :n]
         tid = task_ids[:, :n]
+        k = s.learner_microbatches
+        inputs = (obs, core_state, resets)
+        axes = (0, state_batch_axis(core_state), 0)
+
+        def features(p: Any, *x: Any) -> jax.Array:
+            return self.net.apply(p, *x, method=VMPONetwork.features)
+
+        def heads(p: Any, h: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+            return self.net.apply(p, h, method=VMPONetwork.heads)
 
         # 1. n-step returns from the online value at the last state (thesis 003 Eq. 2.13).
-        _, _, v_norm, _ = self.net.apply(state.params, obs, core_state, resets)
+        if k == 1:
+            _, _, v_norm, _ = self.net.apply(state.params, obs, core_state, resets)
+        else:  # the core's features in micro-batches, kept for the loss below
+            h = sg(chunked_apply(features, state.params, inputs, axes, k))
+            v_norm = heads(state.params, h)[2]
         values = unnormalize(state.popart, select_task(v_norm, task_ids), task_ids)
         returns = nstep_returns(rewards, dones, sg(values[:, n]), s.gamma)
 
@@ -178,11 +195,14 @@ class VMPOAgent:
         target_norm = normalize(popart, returns, tid)
 
         # 3. π_old on the same histories (no gradient).
-        mean_old, std_old, _, _ = self.net.apply(state.target_params, obs, core_state, resets)
+        if k == 1:
+            mean_old, std_old, _, _ = self.net.apply(state.target_params, obs, core_state, resets)
+        else:
+            mean_old, std_old, _ = heads(state.target_params, chunked_apply(
+                features, state.target_params, inputs, axes, k))
         mean_old, std_old = sg(mean_old[:, :n]), sg(std_old[:, :n])
 
-        def loss_fn(p, mult):
-            mean, std, vn, _ = self.net.apply(p, obs, core_state, resets)
+        def loss_of_outputs(mean, std, vn, mult):
             vn = select_task(vn, task_ids)[:, :n]
             adv = target_norm - sg(vn)
             return vmpo_loss(
@@ -191,9 +211,22 @@ class VMPOAgent:
                 top_fraction=s.top_fraction, adv=adv,
             )
 
-        (loss, info), grads = jax.value_and_grad(loss_fn, argnums=(0, 1), has_aux=True)(
-            params, state.multipliers
-        )
+        if k == 1:
+            def loss_fn(p, mult):
+                mean, std, vn, _ = self.net.apply(p, obs, core_state, resets)
+                return loss_of_outputs(mean, std, vn, mult)
+
+            (loss, info), grads = jax.value_and_grad(loss_fn, argnums=(0, 1), has_aux=True)(
+                params, state.multipliers
+            )
+        else:  # the loss on the whole batch's features, then the core pulled back per chunk
+            def loss_of_features(p, mult, h):
+                return loss_of_outputs(*heads(p, h), mult)
+
+            (loss, info), (g_params, g_mult, g_h) = jax.value_and_grad(
+                loss_of_features, argnums=(0, 1, 2), has_aux=True)(params, state.multipliers, h)
+            g_core = chunked_vjp(features, params, inputs, axes, g_h, k)
+            grads = (jax.tree_util.tree_map(jnp.add, g_params, g_core), g_mult)
         updates, opt_state = self.opt.update(grads, state.opt_state, (params, state.multipliers))
         params, mult = optax.apply_updates((params, state.multipliers), updates)
 

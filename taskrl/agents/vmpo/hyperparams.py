@@ -28,6 +28,12 @@ class VMPOHyperparams:
     """Learner steps between copies θ_old ← θ of the acting / target policy (appendix B)."""
     batch_size: int = 64
     """B: segments per learner batch (appendix B.1, Gym; appendix C, Meta-World: 128)."""
+    learner_microbatches: int = 1
+    """k: the learner runs the memory core over the batch in k micro-batches of B / k segments
+    (forward without gradient, the loss on the whole batch, then each chunk's forward recomputed
+    and pulled back; :mod:`taskrl.nets.microbatch`). The same update as k = 1 up to float
+    summation order; on CPU a GTrXL learner step is faster with smaller chunks
+    (``benchmarks/gtrxl_throughput.py``). B must divide by k."""
     segment_length: int = 40
     """n: transitions per segment, the unroll length (appendix B.1, Gym; appendix C: 64, 75
     with demonstrations)."""

@@ -48,6 +48,10 @@ class VMPONetwork(nn.Module):
         std = jax.nn.softplus(raw_std) + MIN_STD
         return mean, std, self.v_out(nn.relu(self.v_hidden(h)))
 
+    def features(self, obs: jax.Array, state: Any, resets: jax.Array) -> jax.Array:
+        """The core's features ``(B, T, d)`` of a segment pass (what :meth:`heads` reads)."""
+        return self.core(obs, state, resets)[0]
+
     def __call__(self, obs: jax.Array, state: Any, resets: jax.Array):
         """Segment pass: ``obs: (B, T, d)``, ``resets: (B, T)`` → (mean, std, v_norm, state)."""
         h, state = self.core(obs, state, resets)
