@@ -32,11 +32,12 @@ FULL = VMPOConfig(
     eps_eta=0.01, eps_alpha_mu=0.0075, eps_alpha_sigma=1e-5, popart=True, tanh_mean=True,
     total_steps=400_000_000, eval_every=5_000_000, checkpoint_every=5_000_000,
     eval_episodes=50,
+    learner_microbatches=4,  # the same update in 4 chunks: 0.94x the time (gtrxl_throughput)
 )
 QUICK = replace(
     FULL, core_layers=2, memory_len=64, segment_length=32, n_envs=20, batch_size=32,
     t_target=10, lr=3e-4, total_steps=200_000, eval_every=50_000, checkpoint_every=50_000,
-    eval_episodes=10,
+    eval_episodes=10, learner_microbatches=1,
 )
 
 # name → (benchmark, env options, config changes, figure and description)
