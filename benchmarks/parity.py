@@ -192,9 +192,10 @@ def sb3_settings(algo: str, cfg: Any) -> tuple[dict[str, Any], dict[str, Any], l
     return kw, wrap, notes
 
 
-def sb3_worker(spec_path: Path) -> int:
+def sb3_worker(spec_path: Path, classes: dict[str, Any] | None = None) -> int:
     """One Stable-Baselines3 run (a child process): ``metrics.jsonl`` in the run dir with
-    ``env_steps`` / ``eval_return`` rows, as taskrl writes them."""
+    ``env_steps`` / ``eval_return`` rows, as taskrl writes them. ``classes`` maps ``ppo`` /
+    ``sac`` to the model class to build instead of SB3's own (``benchmarks/ppo_hybrid.py``)."""
     spec = json.loads(Path(spec_path).read_text())
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import gymnasium as gym
@@ -215,7 +216,7 @@ def sb3_worker(spec_path: Path) -> int:
     venv = make_vec_env(spec["env"], n_envs=wrap["n_envs"], seed=spec["seed"])
     if wrap["normalize_obs"]:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=wrap["obs_clip"])
-    cls = {"ppo": PPO, "sac": SAC}[spec["algo"]]
+    cls = {"ppo": PPO, "sac": SAC, **(classes or {})}[spec["algo"]]
     model = cls("MlpPolicy", venv, seed=spec["seed"], device="cpu", policy_kwargs=pk, verbose=0,
                 **kw)
     eval_env = gym.make(spec["env"])

@@ -1,0 +1,229 @@
+"""Where does taskrl's PPO fall behind SB3's on Hopper-v5: in the update or in the collection?
+
+``benchmarks/ppo_update_vs_sb3.py`` shows the two updates equal on one rollout. Over a whole
+run, though, taskrl's ``ppo-hopper`` ends behind SB3's PPO at the same settings (issue 9,
+BENCHMARKS.md "Learner parity"). This benchmark splits the run in two halves:
+
+* ``sb3-collect+taskrl-update``: SB3's ``PPO`` does everything (its ``VecNormalize``, its env
+  wrappers, its action sampling, its time-limit bootstrap, its rollout buffer, its evaluation),
+  except that :meth:`TaskrlUpdatePPO.train` hands each rollout to taskrl's
+  :class:`~taskrl.agents.ppo.agent.PPOAgent` (observation normaliser off: SB3's buffer is
+  already normalised; the truncation bootstrap already in the rewards) and copies the updated
+  weights back into SB3's policy. The agent starts from SB3's initial weights and keeps its
+  own Adam state and minibatch permutations from rollout to rollout.
+* ``sb3``: SB3's PPO unchanged, in the same invocation (``--arms``).
+
+taskrl's own runs (``ppo-hopper``) repeat bit for bit, so their finals are read from
+``parity.json`` / ``parity_hopper_seeds23.json`` rather than retrained. If the hybrid ends
+where SB3 ends, the gap is on taskrl's collection side (sampler, normaliser schedule,
+evaluation); if it ends where taskrl ends, in what the update does over many rollouts.
+
+Settings: ``parity.sb3_settings`` of the preset (the parity run's SB3 side), 500k env steps,
+10 evaluations of 5 deterministic episodes, reset seeds ``parity.EVAL_SEED + k``.
+
+    python benchmarks/ppo_hybrid.py --seeds 4 --jobs 2          # ≈ 45 min on 2 cores
+    python benchmarks/ppo_hybrid.py --seeds 1 --steps 8192 --evals 2 --name ppo_hybrid_smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _results import RESULTS_DIR, write_results
+
+HYBRID, SB3 = "sb3-collect+taskrl-update", "sb3"
+
+
+def taskrl_update_ppo(preset: str, **overrides: Any) -> type:
+    """An SB3 ``PPO`` subclass whose ``train()`` is taskrl's PPO update (module docstring),
+    with the preset's PPO settings (``overrides``: config fields to change, e.g. for a check
+    with one minibatch)."""
+    import torch
+    from ppo_update_vs_sb3 import _copy_weights
+    from stable_baselines3 import PPO
+
+    from taskrl.agents.ppo.agent import PPOAgent, PPOHyperparams
+    from taskrl.config import section
+    from taskrl.presets import get_preset
+
+    cfg = replace(get_preset(preset), normalize_obs=False, **overrides)
+
+    class TaskrlUpdatePPO(PPO):
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            obs_dim = int(np.prod(self.observation_space.shape))
+            self.taskrl_agent = PPOAgent(obs_dim, self.action_space.shape[0],
+                                         section(cfg, PPOHyperparams), seed=self.seed or 0)
+            pol, val = _copy_weights(self.policy)
+            agent = self.taskrl_agent
+            agent.state = agent.state._replace(policy=pol, value=val,
+                                               opt_state=agent.opt.init((pol, val)))
+
+        def train(self) -> None:
+            buf = self.rollout_buffer
+            # SB3 marks episode *starts*; taskrl's `dones[t]`: the episode ended after step t.
+            dones = np.concatenate([buf.episode_starts[1:],
+                                    np.asarray(self._last_episode_starts, np.float32)[None]])
+            rollout = {"obs": buf.observations, "actions": buf.actions,
+                       "log_probs": buf.log_probs, "values": buf.values,
+                       "rewards": buf.rewards, "dones": dones,
+                       "last_obs": np.asarray(self._last_obs, np.float32)}
+            metrics = self.taskrl_agent.update(rollout)
+            self._load_taskrl_weights()
+            self._n_updates += self.n_epochs
+            for k in ("clip_fraction", "approx_kl", "value_loss"):
+                self.logger.record(f"train/{k}", metrics[k])
+
+        def _load_taskrl_weights(self) -> None:
+            state = self.taskrl_agent.state
+            p, v = state.policy["params"], state.value["params"]["OrthoMLP_0"]
+            m = p["OrthoMLP_0"]
+            pi, vf = self.policy.mlp_extractor.policy_net, self.policy.mlp_extractor.value_net
+            with torch.no_grad():
+                for layer, tree in ((pi[0], m["Dense_0"]), (pi[2], m["Dense_1"]),
+                                    (self.policy.action_net, m["Dense_2"]),
+                                    (vf[0], v["Dense_0"]), (vf[2], v["Dense_1"]),
+                                    (self.policy.value_net, v["Dense_2"])):
+                    layer.weight.copy_(torch.from_numpy(np.asarray(tree["kernel"]).T.copy()))
+                    layer.bias.copy_(torch.from_numpy(np.asarray(tree["bias"]).copy()))
+                self.policy.log_std.copy_(torch.from_numpy(np.asarray(p["log_std"]).copy()))
+
+    return TaskrlUpdatePPO
+
+
+def worker(spec_path: str) -> int:
+    """One run (a child process), through :func:`parity.sb3_worker`."""
+    from parity import sb3_worker
+
+    spec = json.loads(Path(spec_path).read_text())
+    classes = {"ppo": taskrl_update_ppo(spec["preset"])} if spec["arm"] == HYBRID else None
+    return sb3_worker(Path(spec_path), classes)
+
+
+def taskrl_finals(preset: str, steps: int) -> dict[int, float]:
+    """taskrl's own final eval returns per seed at ``steps``, from the parity results files."""
+    out: dict[int, float] = {}
+    for name in ("parity", "parity_hopper_seeds23"):
+        path = RESULTS_DIR / f"{name}.json"
+        if not path.exists():
+            continue
+        for pair in json.loads(path.read_text())["pairs"].values():
+            if pair.get("learner") != f"taskrl {preset}" or pair.get("env_steps") != steps:
+                continue
+            for run in pair["runs"]:
+                out.setdefault(int(run["seed"]), float(run["final_eval_return"]))
+    return out
+
+
+def summary(run_dir: Path, seed: int) -> dict[str, Any]:
+    """Final and per-checkpoint eval returns of one run (its ``metrics.jsonl``)."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    after_start = [r["eval_return"] for r in rows if r["env_steps"] > 0]
+    return {"seed": seed, "run_dir": str(run_dir), "wall_clock_s": rows[-1]["wall_s"],
+            "final_env_steps": rows[-1]["env_steps"], "final_eval_return": rows[-1]["eval_return"],
+            "mean_over_checkpoints": statistics.fmean(after_start),
+            "checkpoints": [{"env_steps": r["env_steps"], "eval_return": r["eval_return"]}
+                            for r in rows]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--preset", default="ppo-hopper")
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=500_000)
+    p.add_argument("--evals", type=int, default=10)
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--arms", default=f"{HYBRID},{SB3}")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--root", default="/tmp/ppo_hybrid")
+    p.add_argument("--name", default="ppo_hybrid")
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    args = p.parse_args(argv)
+    if args.worker:
+        return worker(args.worker)
+
+    from _runs import Trial, run_queue
+    from parity import sb3_settings
+
+    from taskrl.presets import get_preset
+
+    cfg = get_preset(args.preset)
+    kw, wrap, notes = sb3_settings("ppo", cfg)
+    arms = args.arms.split(",")
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    threads = max(1, (os.cpu_count() or 2) // max(1, args.jobs))
+    runs: dict[tuple[str, int], Path] = {}
+    trials = []
+    for seed in seeds:
+        for arm in arms:
+            run_dir = Path(args.root) / arm / f"steps{args.steps}" / f"seed{seed}"
+            runs[arm, seed] = run_dir
+            if (run_dir / "done").exists():
+                continue
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "metrics.jsonl").unlink(missing_ok=True)
+            sp = {"arm": arm, "preset": args.preset, "algo": "ppo", "env": cfg.env,
+                  "seed": seed, "steps": args.steps, "eval_every": max(1, args.steps // args.evals),
+                  "eval_episodes": args.eval_episodes, "run_dir": str(run_dir),
+                  "torch_threads": threads, "kwargs": kw, "wrap": wrap}
+            (run_dir / "peer.json").write_text(json.dumps(sp, indent=2))
+            trials.append(Trial(run_dir, command=(
+                sys.executable, str(Path(__file__).resolve()), "--worker",
+                str(run_dir / "peer.json")), log=run_dir / "log.txt", name=f"{arm}/seed{seed}"))
+    t0 = time.time()
+    run_queue(trials, args.jobs)
+    for run_dir in runs.values():
+        (run_dir / "done").touch()
+    per_arm: dict[str, Any] = {}
+    for arm in arms:
+        summaries = [summary(runs[arm, s], s) for s in seeds]
+        finals = [s["final_eval_return"] for s in summaries]
+        per_arm[arm] = {"runs": summaries, "finals": finals,
+                        "final_mean": statistics.fmean(finals),
+                        "final_std": statistics.pstdev(finals),
+                        "mean_over_checkpoints": statistics.fmean(
+                            s["mean_over_checkpoints"] for s in summaries)}
+    own = taskrl_finals(args.preset, args.steps)
+    res = {"preset": args.preset, "env": cfg.env, "steps": args.steps, "seeds": seeds,
+           "jobs": args.jobs, "torch_threads_per_run": threads, "sb3_kwargs": kw,
+           "sb3_wrap": wrap, "notes": notes, "arms": per_arm,
+           "taskrl_finals_from_parity_files": {str(k): v for k, v in sorted(own.items())},
+           "wall_clock_s_of_this_invocation": round(time.time() - t0, 1)}
+    write_results(args.name, res, markdown(res), out_dir=args.out_dir)
+    print(markdown(res))
+    return 0
+
+
+def markdown(res: dict[str, Any]) -> str:
+    lines = [(f"{res['env']}, {res['steps']} env steps, `{res['preset']}` settings on SB3's "
+              f"PPO (`parity.sb3_settings`), seeds {res['seeds']}, {res['jobs']} runs at a time."),
+             "", "| arm | finals | final mean ± std | mean over checkpoints |",
+             "|---|---|---|---|"]
+    for arm, a in res["arms"].items():
+        lines.append(f"| {arm} | {', '.join(f'{x:.0f}' for x in a['finals'])} | "
+                     f"{a['final_mean']:.0f} ± {a['final_std']:.0f} | "
+                     f"{a['mean_over_checkpoints']:.0f} |")
+    own = res["taskrl_finals_from_parity_files"]
+    if own:
+        vals = list(own.values())
+        lines.append(f"| taskrl `{res['preset']}` (parity files, seeds {', '.join(own)}) | "
+                     f"{', '.join(f'{x:.0f}' for x in vals)} | "
+                     f"{statistics.fmean(vals):.0f} ± {statistics.pstdev(vals):.0f} | |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
