@@ -102,6 +102,63 @@ def taskrl_update_ppo(preset: str, **overrides: Any) -> type:
     return TaskrlUpdatePPO
 
 
+def check_train(preset: str, steps: int, epochs: int, seed: int) -> dict[str, dict[str, float]]:
+    """:class:`TaskrlUpdatePPO`'s ``train()`` against SB3's own on the same rollout buffer.
+
+    The hybrid collects ``steps`` steps and updates (``epochs`` epochs of one minibatch, so
+    neither side's shuffle enters); a plain ``PPO`` with the hybrid's initial weights is handed
+    that buffer (its own GAE from SB3's values) and trains. Returns, per SB3 parameter tensor,
+    ``max_abs_change`` (SB3's update) and ``diff_over_change`` (max |hybrid − SB3| over it):
+    float32 noise when the hybrid's rollout conversion (episode starts → ``dones``, the last
+    observation) and weight copies are right.
+    """
+    import copy
+
+    import torch
+    from parity import sb3_settings
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from taskrl.presets import get_preset
+
+    kw, wrap, _ = sb3_settings("ppo", get_preset(preset))
+    pk = kw.pop("policy_kwargs")
+    pk["activation_fn"] = torch.nn.Tanh
+    kw.update(n_steps=steps, batch_size=steps, n_epochs=epochs)
+
+    def build(cls: type) -> Any:
+        venv = VecNormalize(make_vec_env(get_preset(preset).env, n_envs=1, seed=seed),
+                            norm_obs=True, norm_reward=False, clip_obs=wrap["obs_clip"])
+        model = cls("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=pk, verbose=0, **kw)
+        model.set_logger(configure(None, []))
+        return model
+
+    hybrid = build(taskrl_update_ppo(preset, n_epochs=epochs, minibatch_size=steps,
+                                     rollout_length=steps))
+    start = copy.deepcopy(hybrid.policy.state_dict())
+    hybrid.learn(total_timesteps=steps)
+    sb3 = build(PPO)
+    sb3.policy.load_state_dict(start)
+    ours, theirs = hybrid.rollout_buffer, sb3.rollout_buffer
+    for key in ("observations", "actions", "rewards", "episode_starts", "values", "log_probs"):
+        getattr(theirs, key)[:] = getattr(ours, key)
+    theirs.full = True
+    with torch.no_grad():
+        last = sb3.policy.predict_values(torch.as_tensor(hybrid._last_obs))
+    theirs.compute_returns_and_advantage(last_values=last, dones=hybrid._last_episode_starts)
+    sb3._current_progress_remaining = 1.0
+    sb3.train()
+    a, b = dict(hybrid.policy.named_parameters()), dict(sb3.policy.named_parameters())
+    out = {}
+    for name, ours_p in a.items():
+        change = float((b[name] - start[name]).abs().max())
+        diff = float((ours_p - b[name]).abs().max())
+        out[name] = {"max_abs_change": change, "diff_over_change": diff / change}
+    return out
+
+
 def worker(spec_path: str) -> int:
     """One run (a child process), through :func:`parity.sb3_worker`."""
     from parity import sb3_worker
