@@ -12,9 +12,9 @@ BENCHMARKS.md "Learner parity"). This benchmark splits the run in two halves:
   weights back into SB3's policy. The agent starts from SB3's initial weights and keeps its
   own Adam state and minibatch permutations from rollout to rollout.
 * ``sb3``: SB3's PPO unchanged, in the same invocation (``--arms``).
-
-taskrl's own runs (``ppo-hopper``) repeat bit for bit, so their finals are read from
-``parity.json`` / ``parity_hopper_seeds23.json`` rather than retrained. If the hybrid ends
+* ``taskrl``: ``taskrl train <preset>`` with parity's overrides (its own sampler, normaliser
+  and evaluation). taskrl's runs repeat bit for bit, so the finals of seeds already trained by
+  ``parity.py`` are also read from ``parity.json`` / ``parity_hopper_seeds23.json``. If the hybrid ends
 where SB3 ends, the gap is on taskrl's collection side (sampler, normaliser schedule,
 evaluation); if it ends where taskrl ends, in what the update does over many rollouts.
 
@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import sys
 import time
@@ -42,7 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR, write_results
 
-HYBRID, SB3 = "sb3-collect+taskrl-update", "sb3"
+HYBRID, SB3, TASKRL = "sb3-collect+taskrl-update", "sb3", "taskrl"
 
 
 def taskrl_update_ppo(preset: str, **overrides: Any) -> type:
@@ -185,9 +186,11 @@ def taskrl_finals(preset: str, steps: int) -> dict[int, float]:
 
 def summary(run_dir: Path, seed: int) -> dict[str, Any]:
     """Final and per-checkpoint eval returns of one run (its ``metrics.jsonl``)."""
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    from taskrl.run import read_metrics
+
+    rows = [r for r in read_metrics(run_dir) if r.get("eval_return") is not None]
     after_start = [r["eval_return"] for r in rows if r["env_steps"] > 0]
-    return {"seed": seed, "run_dir": str(run_dir), "wall_clock_s": rows[-1]["wall_s"],
+    return {"seed": seed, "run_dir": str(run_dir), "wall_clock_s": rows[-1].get("wall_s"),
             "final_env_steps": rows[-1]["env_steps"], "final_eval_return": rows[-1]["eval_return"],
             "mean_over_checkpoints": statistics.fmean(after_start),
             "checkpoints": [{"env_steps": r["env_steps"], "eval_return": r["eval_return"]}
@@ -212,8 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         return worker(args.worker)
 
-    from _runs import Trial, run_queue
-    from parity import sb3_settings
+    from _runs import Trial, run_queue, train_command
+    from parity import sb3_settings, taskrl_overrides
 
     from taskrl.presets import get_preset
 
@@ -229,6 +232,12 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = Path(args.root) / arm / f"steps{args.steps}" / f"seed{seed}"
             runs[arm, seed] = run_dir
             if (run_dir / "done").exists():
+                continue
+            if arm == TASKRL:
+                if run_dir.exists():
+                    shutil.rmtree(run_dir)
+                trials.append(train_command(args.preset, seed, taskrl_overrides(
+                    args.preset, args.steps, args.evals, args.eval_episodes), run_dir))
                 continue
             run_dir.mkdir(parents=True, exist_ok=True)
             (run_dir / "metrics.jsonl").unlink(missing_ok=True)
