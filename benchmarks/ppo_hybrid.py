@@ -12,6 +12,11 @@ BENCHMARKS.md "Learner parity"). This benchmark splits the run in two halves:
   weights back into SB3's policy. The agent starts from SB3's initial weights and keeps its
   own Adam state and minibatch permutations from rollout to rollout.
 * ``sb3``: SB3's PPO unchanged, in the same invocation (``--arms``).
+* ``taskrl-collect+sb3-update``: the other way round. taskrl's ``PPOTrainer`` collects and
+  evaluates (its sampler, its once-per-rollout normaliser, its noise), and each rollout,
+  normalised with the statistics it was collected with, goes into an SB3 ``PPO``'s buffer the
+  way ``collect_rollouts`` writes it (``ppo_update_vs_sb3.fill_sb3_buffer``); SB3's ``train()``
+  updates and its weights are copied into taskrl's agent. Starts from SB3's initial weights.
 * ``taskrl``: ``taskrl train <preset>`` with parity's overrides (its own sampler, normaliser
   and evaluation). taskrl's runs repeat bit for bit, so the finals of seeds already trained by
   ``parity.py`` are also read from ``parity.json`` / ``parity_hopper_seeds23.json``. If the hybrid ends
@@ -44,6 +49,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR, write_results
 
 HYBRID, SB3, TASKRL = "sb3-collect+taskrl-update", "sb3", "taskrl"
+REVERSE = "taskrl-collect+sb3-update"
 
 
 def taskrl_update_ppo(preset: str, **overrides: Any) -> type:
@@ -160,11 +166,76 @@ def check_train(preset: str, steps: int, epochs: int, seed: int) -> dict[str, di
     return out
 
 
+def reverse_worker(spec: dict[str, Any]) -> int:
+    """One ``taskrl-collect+sb3-update`` run in this process (module docstring): eval rows in
+    ``metrics.jsonl`` at step 0 and after the first train loop past each ``eval_every``."""
+    import jax.numpy as jnp
+    import torch
+    from parity import taskrl_config, taskrl_overrides
+    from ppo_update_vs_sb3 import _copy_weights, fill_sb3_buffer
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    from taskrl.nets.normalizer import update_obs_norm
+    from taskrl.rollout.episodes import EVAL_SEED
+    from taskrl.trainers.ppo import PPOTrainer
+
+    torch.set_num_threads(spec["torch_threads"])
+    steps, every = spec["steps"], spec["eval_every"]
+    cfg = taskrl_config(spec["preset"], [f"seed={spec['seed']}", *taskrl_overrides(
+        spec["preset"], steps, steps // every, spec["eval_episodes"])])
+    trainer = PPOTrainer(cfg)
+    kw = json.loads(json.dumps(spec["kwargs"]))
+    pk = kw.pop("policy_kwargs")
+    pk["activation_fn"] = torch.nn.Tanh
+    model = PPO("MlpPolicy", make_vec_env(cfg.env, n_envs=1, seed=spec["seed"]),
+                seed=spec["seed"], device="cpu", policy_kwargs=pk, verbose=0, **kw)
+    model.set_logger(configure(None, []))
+    agent = trainer.agent
+    pol, val = _copy_weights(model.policy)
+    agent.state = agent.state._replace(policy=pol, value=val)
+
+    def sb3_update(rollout: dict[str, np.ndarray]) -> dict[str, float]:
+        norm = agent.state.obs_norm
+        normed = dict(rollout)
+        for key in ("obs", "final_obs", "last_obs"):
+            normed[key] = np.asarray(agent._norm(norm, jnp.asarray(rollout[key])))
+        fill_sb3_buffer(model, normed)
+        model._current_progress_remaining = 1.0
+        model.train()
+        p, v = _copy_weights(model.policy)
+        agent.state = agent.state._replace(policy=p, value=v,
+                                           obs_norm=update_obs_norm(norm, rollout["obs"]))
+        return {}
+
+    agent.update = sb3_update  # type: ignore[method-assign]
+    metrics, t0 = Path(spec["run_dir"]) / "metrics.jsonl", time.time()
+
+    def evaluate() -> None:
+        returns = trainer.evaluate_on(trainer.eval_env, spec["eval_episodes"], EVAL_SEED)
+        row = {"env_steps": trainer.env_steps, "eval_return": float(np.mean(returns)),
+               "eval_returns": returns, "wall_s": round(time.time() - t0, 2)}
+        with open(metrics, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    evaluate()
+    while trainer.env_steps < steps:
+        before = trainer.env_steps
+        trainer.train_loop()
+        if trainer.env_steps // every > before // every or trainer.env_steps >= steps:
+            evaluate()
+    trainer.close()
+    return 0
+
+
 def worker(spec_path: str) -> int:
     """One run (a child process), through :func:`parity.sb3_worker`."""
     from parity import sb3_worker
 
     spec = json.loads(Path(spec_path).read_text())
+    if spec["arm"] == REVERSE:
+        return reverse_worker(spec)
     classes = {"ppo": taskrl_update_ppo(spec["preset"])} if spec["arm"] == HYBRID else None
     return sb3_worker(Path(spec_path), classes)
 
