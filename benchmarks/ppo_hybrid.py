@@ -28,6 +28,7 @@ Settings: ``parity.sb3_settings`` of the preset (the parity run's SB3 side), 500
 
     python benchmarks/ppo_hybrid.py --seeds 4 --jobs 2          # ≈ 45 min on 2 cores
     python benchmarks/ppo_hybrid.py --seeds 1 --steps 8192 --evals 2 --name ppo_hybrid_smoke
+    python benchmarks/ppo_hybrid.py --pool      # every recorded run per arm, CIs, t-tests
 """
 
 from __future__ import annotations
@@ -268,6 +269,94 @@ def summary(run_dir: Path, seed: int) -> dict[str, Any]:
                             for r in rows]}
 
 
+LATE = 5
+"""Evaluations at the end of a run averaged into its "late mean" (300k–500k of a 500k run)."""
+
+
+def pooled_runs(results_dir: Path, preset: str, steps: int) -> dict[str, list[dict[str, Any]]]:
+    """Every run of each arm on record, from this script's results files (``ppo_hybrid*.json``)
+    and the parity files (their taskrl runs under ``taskrl``, their SB3 runs under ``sb3``).
+
+    A run appears once: taskrl's repeat bit for bit per seed, and an SB3 run recorded twice
+    (same seed and torch thread count) has the same checkpoints, so runs are keyed by
+    (arm, seed, checkpoint returns)."""
+    runs: dict[tuple[str, int, tuple[float, ...]], dict[str, Any]] = {}
+
+    def add(arm: str, run: dict[str, Any], source: str) -> None:
+        curve = tuple(round(c["eval_return"], 3) for c in run["checkpoints"])
+        key = (arm, int(run["seed"]), curve if arm != TASKRL else ())
+        runs.setdefault(key, {"arm": arm, "seed": int(run["seed"]), "source": source,
+                              "returns": [c["eval_return"] for c in run["checkpoints"]]})
+
+    for path in sorted(results_dir.glob("ppo_hybrid*.json")):
+        res = json.loads(path.read_text())
+        if res.get("preset") != preset or res.get("steps") != steps or "arms" not in res:
+            continue
+        for arm, a in res["arms"].items():
+            for run in a["runs"]:
+                add(arm, run, path.name)
+    for name in ("parity", "parity_hopper_seeds23"):
+        path = results_dir / f"{name}.json"
+        if not path.exists():
+            continue
+        pair = json.loads(path.read_text())["pairs"].get(preset)
+        if pair is None or pair.get("env_steps") != steps:
+            continue
+        for arm, key in ((TASKRL, "runs"), (SB3, "peer_runs")):
+            for run in pair[key]:
+                add(arm, run, path.name)
+    out: dict[str, list[dict[str, Any]]] = {}
+    for (arm, _, _), run in sorted(runs.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        out.setdefault(arm, []).append(run)
+    return out
+
+
+def pool(results_dir: Path, preset: str, steps: int) -> dict[str, Any]:
+    """Per arm over :func:`pooled_runs`: finals and late means with their mean and 95 %
+    bootstrap CI; Welch's t-test of each arm against ``taskrl``."""
+    from scipy import stats
+
+    from taskrl.report.stats import mean_ci
+
+    runs = pooled_runs(results_dir, preset, steps)
+    arms: dict[str, Any] = {}
+    for arm, rs in runs.items():
+        finals = [r["returns"][-1] for r in rs]
+        late = [float(np.mean(r["returns"][-LATE:])) for r in rs]
+        arms[arm] = {"n": len(rs), "seeds": [r["seed"] for r in rs],
+                     "sources": sorted({r["source"] for r in rs}), "finals": finals,
+                     "late_means": late,
+                     "final_mean": float(np.mean(finals)), "final_ci95": list(mean_ci(finals)[1:]),
+                     "late_mean": float(np.mean(late)), "late_ci95": list(mean_ci(late)[1:]),
+                     "runs_below_1000_at_every_late_eval": sum(
+                         max(r["returns"][-LATE:]) < 1000 for r in rs)}
+    if TASKRL in arms:
+        for arm, a in arms.items():
+            if arm != TASKRL and a["n"] > 1:
+                for metric in ("finals", "late_means"):
+                    t = stats.ttest_ind(a[metric], arms[TASKRL][metric], equal_var=False)
+                    a[f"welch_p_vs_taskrl_{metric}"] = float(t.pvalue)
+    return {"preset": preset, "steps": steps, "late_evaluations": LATE, "arms": arms}
+
+
+def pool_markdown(res: dict[str, Any]) -> str:
+    lines = [(f"`{res['preset']}`, {res['steps']} env steps: every run on record per arm "
+              f"(`ppo_hybrid*.json`, `parity*.json`). Late mean = mean of a run's last "
+              f"{res['late_evaluations']} evaluations; [95 % bootstrap CI]; p = Welch's t-test "
+              "against the taskrl arm."), "",
+             ("| arm | runs | final mean [CI] | p | late mean [CI] | p | stuck (< 1000 at "
+              "every late eval) |"), "|---|---|---|---|---|---|---|"]
+    for arm, a in res["arms"].items():
+        fp = a.get("welch_p_vs_taskrl_finals")
+        lp = a.get("welch_p_vs_taskrl_late_means")
+        lines.append(
+            f"| {arm} | {a['n']} | {a['final_mean']:.0f} [{a['final_ci95'][0]:.0f}, "
+            f"{a['final_ci95'][1]:.0f}] | {'' if fp is None else f'{fp:.3f}'} | "
+            f"{a['late_mean']:.0f} [{a['late_ci95'][0]:.0f}, {a['late_ci95'][1]:.0f}] | "
+            f"{'' if lp is None else f'{lp:.3f}'} | {a['runs_below_1000_at_every_late_eval']} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--worker", help=argparse.SUPPRESS)
@@ -282,9 +371,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--root", default="/tmp/ppo_hybrid")
     p.add_argument("--name", default="ppo_hybrid")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument("--pool", action="store_true",
+                   help="train nothing: pool every recorded run per arm -> ppo_hybrid_pooled")
     args = p.parse_args(argv)
     if args.worker:
         return worker(args.worker)
+    if args.pool:
+        res = pool(args.out_dir, args.preset, args.steps)
+        write_results("ppo_hybrid_pooled", res, pool_markdown(res), out_dir=args.out_dir)
+        print(pool_markdown(res))
+        return 0
 
     from _runs import Trial, run_queue, train_command
     from parity import sb3_settings, taskrl_overrides
