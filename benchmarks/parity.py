@@ -379,10 +379,14 @@ def kept_runs(previous: dict[str, Any] | None, evals: int, eval_episodes: int
             or previous.get("eval_episodes") != eval_episodes:
         return {}
     origin = file_origin(previous)
-    summaries = {run_key(r): {**r, "key": run_key(r)}
-                 for row in (previous.get("pairs") or {}).values()
-                 for r in [*row.get("runs", []), *row.get("peer_runs", [])]}
-    return marked_kept(summaries, origin)
+    out: dict[str, dict[str, Any]] = {}
+    for row in (previous.get("pairs") or {}).values():
+        # a row the file carried from an older one was trained there: mark its runs with that
+        summaries = {run_key(r): {**r, "key": run_key(r)}
+                     for r in [*row.get("runs", []), *row.get("peer_runs", [])]}
+        for key, run in marked_kept(summaries, row.get("carried_from", origin)).items():
+            out.setdefault(key, run)
+    return out
 
 
 def usable_kept(runs: dict[str, RunSpec], per_pair: dict[str, list[tuple[str, str]]],

@@ -73,6 +73,11 @@ def test_runs_of_the_results_file_stand_in_for_missing_dirs_with_their_partner(
     kept = parity.kept_runs(previous, 10, 5)
     assert set(kept) == set(old_runs) and kept[next(iter(kept))]["kept_from"]["cpu"] == "X"
     assert parity.kept_runs(previous, 10, 3) == {}  # other evaluation episodes
+    # a row the file carried from an older file: its runs were trained there
+    older = {"date": "2026-12-10", "git_commit": "0ld0000", "cpu": "Y"}
+    carried = {**previous, "pairs": {pair.name: {**previous["pairs"][pair.name],
+                                                 "carried_from": older}}}
+    assert all(r["kept_from"] == older for r in parity.kept_runs(carried, 10, 5).values())
     runs, per_pair = parity.plan_runs([pair], budgets, [0, 1], tmp_path / "new")
     use = parity.usable_kept(runs, per_pair, kept)
     assert set(use) == set(old_runs)  # seed 0 kept; seed 1 has nothing to keep
