@@ -51,6 +51,8 @@ from _results import RESULTS_DIR, write_results
 
 HYBRID, SB3, TASKRL = "sb3-collect+taskrl-update", "sb3", "taskrl"
 REVERSE = "taskrl-collect+sb3-update"
+POOLED = "ppo_hybrid_pooled"
+"""Name of the ``--pool`` results (not itself a source of runs)."""
 
 
 def taskrl_update_ppo(preset: str, **overrides: Any) -> type:
@@ -289,6 +291,8 @@ def pooled_runs(results_dir: Path, preset: str, steps: int) -> dict[str, list[di
                               "returns": [c["eval_return"] for c in run["checkpoints"]]})
 
     for path in sorted(results_dir.glob("ppo_hybrid*.json")):
+        if path.stem == POOLED:
+            continue
         res = json.loads(path.read_text())
         if res.get("preset") != preset or res.get("steps") != steps or "arms" not in res:
             continue
@@ -378,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         return worker(args.worker)
     if args.pool:
         res = pool(args.out_dir, args.preset, args.steps)
-        write_results("ppo_hybrid_pooled", res, pool_markdown(res), out_dir=args.out_dir)
+        write_results(POOLED, res, pool_markdown(res), out_dir=args.out_dir)
         print(pool_markdown(res))
         return 0
 

@@ -43,6 +43,8 @@ def test_pool_counts_each_run_once(tmp_path: Path) -> None:
     (tmp_path / "ppo_hybrid.json").write_text(json.dumps(hybrid_file))
     (tmp_path / "parity.json").write_text(json.dumps(parity_file))
     res = ppo_hybrid.pool(tmp_path, "ppo-hopper", 300_000)
+    (tmp_path / "ppo_hybrid_pooled.json").write_text(json.dumps(res))  # not a source itself
+    assert ppo_hybrid.pool(tmp_path, "ppo-hopper", 300_000)["arms"] == res["arms"]
     arms = res["arms"]
     # SB3 seed 2 is in both files with the same curve: once; taskrl seed 0 in both: once
     assert arms["sb3"]["n"] == 3 and sorted(arms["sb3"]["seeds"]) == [2, 3, 4]
