@@ -192,6 +192,18 @@ def sb3_settings(algo: str, cfg: Any) -> tuple[dict[str, Any], dict[str, Any], l
     return kw, wrap, notes
 
 
+def sb3_constructor_kwargs(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(kw, policy_kwargs)`` for an SB3 model from :func:`sb3_settings`' JSON-safe kwargs: a
+    copy without ``policy_kwargs``, and those with the activation name (``tanh`` / ``relu``)
+    turned into its torch module."""
+    import torch
+
+    kw = json.loads(json.dumps(kwargs))
+    pk = kw.pop("policy_kwargs")
+    pk["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pk["activation_fn"]]
+    return kw, pk
+
+
 def sb3_worker(spec_path: Path, classes: dict[str, Any] | None = None) -> int:
     """One Stable-Baselines3 run (a child process): ``metrics.jsonl`` in the run dir with
     ``env_steps`` / ``eval_return`` rows, as taskrl writes them. ``classes`` maps ``ppo`` /
@@ -207,9 +219,7 @@ def sb3_worker(spec_path: Path, classes: dict[str, Any] | None = None) -> int:
 
     torch.set_num_threads(spec["torch_threads"])
     run_dir = Path(spec["run_dir"])
-    kw = json.loads(json.dumps(spec["kwargs"]))
-    pk = kw.pop("policy_kwargs")
-    pk["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pk["activation_fn"]]
+    kw, pk = sb3_constructor_kwargs(spec["kwargs"])
     if "train_freq" in kw:
         kw["train_freq"] = tuple(kw["train_freq"])
     wrap = spec["wrap"]
@@ -625,10 +635,9 @@ def _measure_sb3(learner: str, env: str, seconds: float, eval_episodes: int,
 
     pair = next(p for p in PAIRS.values() if p.peer == learner and p.env == env)
     algo = learner.removeprefix("sb3-")
-    kw, wrap, _ = sb3_settings(algo, taskrl_config(pair.learner, []))
+    settings, wrap, _ = sb3_settings(algo, taskrl_config(pair.learner, []))
     torch.set_num_threads(torch_threads)
-    pk = kw.pop("policy_kwargs")
-    pk["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pk["activation_fn"]]
+    kw, pk = sb3_constructor_kwargs(settings)
     if "train_freq" in kw:
         kw["train_freq"] = tuple(kw["train_freq"])
     venv = make_vec_env(env, n_envs=wrap["n_envs"], seed=0)

@@ -125,7 +125,7 @@ def check_train(preset: str, steps: int, epochs: int, seed: int) -> dict[str, di
     import copy
 
     import torch
-    from parity import sb3_settings
+    from parity import sb3_constructor_kwargs, sb3_settings
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import configure
@@ -133,9 +133,8 @@ def check_train(preset: str, steps: int, epochs: int, seed: int) -> dict[str, di
 
     from taskrl.presets import get_preset
 
-    kw, wrap, _ = sb3_settings("ppo", get_preset(preset))
-    pk = kw.pop("policy_kwargs")
-    pk["activation_fn"] = torch.nn.Tanh
+    settings, wrap, _ = sb3_settings("ppo", get_preset(preset))
+    kw, pk = sb3_constructor_kwargs(settings)
     kw.update(n_steps=steps, batch_size=steps, n_epochs=epochs)
 
     def build(cls: type) -> Any:
@@ -174,7 +173,7 @@ def reverse_worker(spec: dict[str, Any]) -> int:
     ``metrics.jsonl`` at step 0 and after the first train loop past each ``eval_every``."""
     import jax.numpy as jnp
     import torch
-    from parity import taskrl_config, taskrl_overrides
+    from parity import sb3_constructor_kwargs, taskrl_config, taskrl_overrides
     from ppo_update_vs_sb3 import _copy_weights, fill_sb3_buffer
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -189,9 +188,7 @@ def reverse_worker(spec: dict[str, Any]) -> int:
     cfg = taskrl_config(spec["preset"], [f"seed={spec['seed']}", *taskrl_overrides(
         spec["preset"], steps, steps // every, spec["eval_episodes"])])
     trainer = PPOTrainer(cfg)
-    kw = json.loads(json.dumps(spec["kwargs"]))
-    pk = kw.pop("policy_kwargs")
-    pk["activation_fn"] = torch.nn.Tanh
+    kw, pk = sb3_constructor_kwargs(spec["kwargs"])
     model = PPO("MlpPolicy", make_vec_env(cfg.env, n_envs=1, seed=spec["seed"]),
                 seed=spec["seed"], device="cpu", policy_kwargs=pk, verbose=0, **kw)
     model.set_logger(configure(None, []))
