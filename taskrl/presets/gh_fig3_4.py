@@ -22,6 +22,10 @@ POINT_REACHER = GHConfig(
     checkpoint_every=2000, eval_tasks=500,
 )
 
+POINT_REACHER_SPARSE = replace(POINT_REACHER, env="PointReacher:sparse=1")
+"""Fig 3.4b with the original code's sparse goal term 1·exp(−d²/0.08²) (its ``--sparse 1``)
+instead of the dense 0.2 − d; everything else as :data:`POINT_REACHER`."""
+
 DESCRIPTIONS = {
     "none": "no relabeling (plain multi-task SAC)",
     "random": "IU: one random task z' ~ T per trajectory",
@@ -37,6 +41,8 @@ def presets() -> dict[str, tuple[GHConfig, str]]:
     for base, env_key, labels in (
         (POINT_TRAJECTORY, "pointtrajectory", ("none", "random", "advantage", "air")),
         (POINT_REACHER, "pointreacher", ("none", "random", "her", "advantage", "air")),
+        (POINT_REACHER_SPARSE, "pointreacher-sparse",
+         ("none", "random", "her", "advantage", "air")),
     ):
         for label in labels:
             name = f"gh-{env_key}-{label}"

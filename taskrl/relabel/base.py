@@ -206,7 +206,7 @@ def linear_reward(family: TaskFamily) -> LinearReward | None:
     return LinearReward(features, weights if callable(weights) else _identity_weights)
 
 
-_CHECKED: set[type] = set()
+_CHECKED: set[Any] = set()
 """Family classes whose declared linear reward was checked against their ``reward``."""
 
 
@@ -215,7 +215,7 @@ def check_linear_reward(family: TaskFamily, lin: LinearReward, traj: Trajectory,
     """Once per family class: Σ_f f·w(z) must equal ``reward`` on ``traj`` for ``tasks``
     (relative 1e-4 of the reward scale), else a :class:`TaskRLError` — a wrong declaration
     would silently change every relabel."""
-    if type(family) in _CHECKED:
+    if family.reward_identity() in _CHECKED:
         return
     z = np.asarray(tasks[: min(len(tasks), 8)], np.float32)
     want = np.asarray(family.reward(traj.obs[None], traj.actions[None], traj.next_obs[None],
@@ -233,7 +233,7 @@ def check_linear_reward(family: TaskFamily, lin: LinearReward, traj: Trajectory,
             f"{type(family).__name__}.reward_features · weights differs from its reward by up "
             f"to {float(np.abs(got - want).max()):.3g}: fix reward_features/reward_weights or "
             "remove them (relabelers then use reward alone)")
-    _CHECKED.add(type(family))
+    _CHECKED.add(family.reward_identity())
 
 
 # ---- compact inputs: r = g(inputs(s, a, s'), z) ---------------------------------------------
@@ -260,14 +260,14 @@ def compact_reward(family: TaskFamily) -> CompactReward | None:
     return None
 
 
-_CHECKED_COMPACT: set[type] = set()
+_CHECKED_COMPACT: set[Any] = set()
 
 
 def check_compact_reward(family: TaskFamily, comp: CompactReward, traj: Trajectory,
                          tasks: np.ndarray) -> None:
     """Once per family class: ``reward_from_inputs(reward_inputs(...), z)`` must equal
     ``reward`` on ``traj`` (relative 1e-4 of the reward scale), else a :class:`TaskRLError`."""
-    if type(family) in _CHECKED_COMPACT:
+    if family.reward_identity() in _CHECKED_COMPACT:
         return
     z = np.asarray(tasks[: min(len(tasks), 8)], np.float32)
     want = np.asarray(family.reward(traj.obs[None], traj.actions[None], traj.next_obs[None],
@@ -280,4 +280,4 @@ def check_compact_reward(family: TaskFamily, comp: CompactReward, traj: Trajecto
             f"{type(family).__name__}.reward_from_inputs(reward_inputs(...)) differs from its "
             "reward: fix reward_inputs/reward_from_inputs or remove them (relabelers then use "
             "reward alone)")
-    _CHECKED_COMPACT.add(type(family))
+    _CHECKED_COMPACT.add(family.reward_identity())

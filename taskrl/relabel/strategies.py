@@ -27,9 +27,9 @@ from taskrl.relabel.base import (
     trajectory_returns,
 )
 
-_RETURNS_FNS: dict[tuple[type, float], Callable[..., jax.Array]] = {}
-"""Jitted R(τ|v) over the AIR cache, per (family class, γ); the reward is a static method."""
-_INPUT_RETURNS_FNS: dict[tuple[type, float], Callable[..., jax.Array]] = {}
+_RETURNS_FNS: dict[tuple[Any, float], Callable[..., jax.Array]] = {}
+"""Jitted R(τ|v) over the AIR cache, per (family's ``reward_identity()``, γ)."""
+_INPUT_RETURNS_FNS: dict[tuple[Any, float], Callable[..., jax.Array]] = {}
 """The same over cached compact reward inputs (``reward_from_inputs``)."""
 
 
@@ -248,7 +248,7 @@ class AIRRelabel(RelabelerBase):
         returns = returns_from_features(w, new)[:, 0]
         if cache.size == 0:
             return returns, np.zeros((len(tasks), cache.capacity))
-        feats = cache.derived(("discounted_features", type(ctx.family), gamma), phi)
+        feats = cache.derived(("discounted_features", ctx.family.reward_identity(), gamma), phi)
         return returns, returns_from_features(w, feats)
 
     @staticmethod
@@ -263,10 +263,10 @@ class AIRRelabel(RelabelerBase):
         obs, act, nxt, mask = cache.padded(traj)
         new = inputs(obs, act, nxt, mask)  # (H, G)
         if cache.size:
-            cached = cache.derived(("reward_inputs", type(ctx.family)), inputs)
+            cached = cache.derived(("reward_inputs", ctx.family.reward_identity()), inputs)
         else:
             cached = np.zeros((cache.capacity, *new.shape), np.float32)
-        key = (type(ctx.family), ctx.gamma)
+        key = (ctx.family.reward_identity(), ctx.gamma)
         if key not in _INPUT_RETURNS_FNS:
             gamma = ctx.gamma
 
@@ -282,7 +282,7 @@ class AIRRelabel(RelabelerBase):
         return all_returns[:, 0], all_returns[:, 1:]
 
     def _compiled(self, ctx: RelabelContext) -> Callable[..., jax.Array]:
-        key = (type(ctx.family), ctx.gamma)
+        key = (ctx.family.reward_identity(), ctx.gamma)
         if key not in _RETURNS_FNS:  # shared by every AIR instance (compiled once per shape)
             family, gamma = ctx.family, ctx.gamma
 

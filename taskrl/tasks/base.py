@@ -124,6 +124,13 @@ class TaskFamily(gym.Env):
         return self._task.copy()
 
     # ---- reward: pure and batched ------------------------------------------------------
+    def reward_identity(self) -> Any:
+        """What :meth:`reward` depends on besides its arguments, as a hashable key: the
+        relabelers' compiled-function and per-trajectory caches are keyed by it. The class, by
+        default; a family whose options change the reward (``PointReacher:sparse=1``) adds
+        them."""
+        return type(self)
+
     @staticmethod
     @abstractmethod
     def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:

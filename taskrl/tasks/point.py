@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from taskrl.errors import TaskRLError
 from taskrl.tasks.base import Array, TaskFamily
+
+SPARSE_GOAL_WIDTH = 0.08
+"""Width of the sparse goal bump s·exp(−d² / 0.08²) (the original code's ``--sparse s``:
+``ReacherRelabelerWithGoalAndObs.calculate_path_reward`` in rlkit/torch/multitask/
+gym_relabelers.py of alexlioralexli/generalized-hindsight)."""
 
 
 def _normal_pdf(x: Array, sigma: float, xp: ModuleType) -> Array:
@@ -75,6 +82,11 @@ class PointReacher(TaskFamily):
     w = (cos 2πu · sin φ, sin 2πu · sin φ, cos φ), φ = arccos(2v − 1);
     r = w0 (0.2 − ‖p − g‖) + w1 (−‖a‖) + w2 log10(‖p − o‖ + 0.01) / 5, with p the position
     after the step (the originals do not say; the post-step position is what the action earns).
+
+    ``sparse=s`` (``PointReacher:sparse=1``): the goal term is the original code's sparse
+    variant s·exp(−‖p − g‖² / 0.08²) instead of 0.2 − ‖p − g‖ (its ``--sparse s`` switch; the
+    env's own ``reward_dist`` info is that bump with s = 1). Thesis 001 §3.5 does not say which
+    goal term Fig 3.4b used; see BENCHMARKS.md (Generalized Hindsight) for what each shows.
     """
 
     task_dim = 6
@@ -87,7 +99,13 @@ class PointReacher(TaskFamily):
     task_low = np.array([0.0, 0.5, -math.pi, 0.15, -math.pi, 0.15])
     task_high = np.array([0.25, 1.0, math.pi, 0.3, math.pi, 0.3])
 
-    def __init__(self) -> None:
+    def __init__(self, sparse: float | None = None) -> None:
+        if sparse is not None and (isinstance(sparse, bool) or not isinstance(sparse, int | float)
+                                   or not math.isfinite(sparse) or sparse <= 0):
+            raise TaskRLError(f"PointReacher option sparse={sparse!r} must be a number > 0 (the "
+                              "height s of the sparse goal term s·exp(−d²/0.08²)), or left out "
+                              "for the dense 0.2 − d; PointReacher options: sparse")
+        self.sparse = None if sparse is None else float(sparse)
         self.observation_space = gym.spaces.Box(
             low=np.array([-1, -1, -0.25, -0.25, 0], np.float32),
             high=np.array([1, 1, 0.25, 0.25, 1], np.float32),
@@ -119,11 +137,19 @@ class PointReacher(TaskFamily):
     def obstacle(z: Array, xp: ModuleType = np) -> Array:
         return xp.stack([z[..., 5] * xp.cos(z[..., 4]), z[..., 5] * xp.sin(z[..., 4])], axis=-1)
 
-    @staticmethod
-    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
+    def reward_identity(self) -> tuple[Any, ...]:
+        """The reward depends on the class and ``sparse`` (keys of the relabelers' caches)."""
+        return (type(self), self.sparse)
+
+    def reward(self, obs: Array, action: Array, next_obs: Array, z: Array,
+               xp: ModuleType = np) -> Array:
         w0, w1, w2 = PointReacher.weights(z, xp)
         p = next_obs[..., :2]
-        goal_term = 0.2 - xp.linalg.norm(p - PointReacher.goal(z, xp), axis=-1)
+        dist = xp.linalg.norm(p - PointReacher.goal(z, xp), axis=-1)
+        if self.sparse is None:
+            goal_term = 0.2 - dist
+        else:
+            goal_term = self.sparse * xp.exp(-(dist ** 2) / SPARSE_GOAL_WIDTH ** 2)
         energy_term = -xp.linalg.norm(action, axis=-1)
         safety_term = xp.log10(xp.linalg.norm(p - PointReacher.obstacle(z, xp), axis=-1) + 0.01) / 5
         return w0 * goal_term + w1 * energy_term + w2 * safety_term

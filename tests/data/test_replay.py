@@ -37,7 +37,8 @@ def rollout(env, z, rng) -> tuple[Trajectory, list[float]]:
 
 def step_reward(cls, traj: Trajectory, t: int, z: np.ndarray) -> float:
     """r(s_t, a_t, s_{t+1} | z) for one step with one task: the per-step reference."""
-    return float(cls.reward(traj.obs[t], traj.actions[t], traj.next_obs[t], z))
+    family = cls() if isinstance(cls, type) else cls
+    return float(family.reward(traj.obs[t], traj.actions[t], traj.next_obs[t], z))
 
 
 def make_buffer(env, capacity):
@@ -286,8 +287,8 @@ def test_discounted_returns_brute_force_with_mask():
     tasks = env.sample_tasks(rng, 6)
     gamma = 0.9
     obs, act, nxt, mask = cache.arrays()
-    got = discounted_returns(PointReacher, obs, act, nxt, mask, tasks, gamma)
-    got_j = discounted_returns(PointReacher, jnp.asarray(obs), jnp.asarray(act), jnp.asarray(nxt),
+    got = discounted_returns(PointReacher(), obs, act, nxt, mask, tasks, gamma)
+    got_j = discounted_returns(PointReacher(), jnp.asarray(obs), jnp.asarray(act), jnp.asarray(nxt),
                                jnp.asarray(mask), jnp.asarray(tasks), gamma, xp=jnp)
     expected = np.zeros((6, 4))
     for k, v in enumerate(tasks):

@@ -255,8 +255,16 @@ def _brute_force_percentile(fam, traj, cached, tasks, gamma):
     return out
 
 
-@pytest.mark.parametrize("cls", [PointReacher, PointTrajectory], ids=lambda c: c.__name__)
+def _sparse_reacher() -> PointReacher:
+    return PointReacher(sparse=1.0)
+
+
+@pytest.mark.parametrize("cls", [PointReacher, PointTrajectory, _sparse_reacher],
+                         ids=["PointReacher", "PointTrajectory", "PointReacher-sparse"])
 def test_air_percentiles_match_brute_force(cls):
+    """After the dense PointReacher (same γ) compiled AIR's returns function, the sparse
+    variant still gets its own reward: the compiled functions are keyed by the family's
+    ``reward_identity()``, not its class."""
     env = cls()
     rng = np.random.default_rng(11)
     cap = 6

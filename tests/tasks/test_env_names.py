@@ -85,7 +85,7 @@ def test_a_family_for_ppo_draws_a_task_per_episode_and_shows_it() -> None:
     # The stepped reward is the family's reward under the episode's task.
     a = np.array([0.5, -0.2], np.float32)
     nxt, r, *_ = env.step(a)
-    expect = PointReacher.reward(obs[:-fam.task_dim], a, nxt[:-fam.task_dim], z)
+    expect = PointReacher().reward(obs[:-fam.task_dim], a, nxt[:-fam.task_dim], z)
     assert r == pytest.approx(float(expect))
     assert task_structure(env).num_tasks == 1
 

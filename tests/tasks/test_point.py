@@ -21,6 +21,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from taskrl.errors import TaskRLError
+from taskrl.errors import TaskRLError
 from taskrl.tasks import PointReacher, PointTrajectory, make_family
 
 # Peak of the N(0, σ = 0.05) density: 1 / (0.05 · sqrt(2π)).
@@ -35,12 +36,11 @@ def _traj_reward(obs_xy, z, next_xy=(0.9, -0.9), action=(0.3, -0.7)):
     )
 
 
-def _reacher_reward(next_xy, z, action=(0.0, 0.0), obs_xy=(0.0, 0.0)):
+def _reacher_reward(next_xy, z, action=(0.0, 0.0), obs_xy=(0.0, 0.0), sparse=None):
     obs = np.array([*obs_xy, 0.0, 0.0, 0.0], np.float32)
     nxt = np.array([*next_xy, 0.0, 0.0, 0.05], np.float32)
-    return float(
-        PointReacher.reward(obs, np.array(action, np.float32), nxt, np.array(z, np.float64))
-    )
+    return float(PointReacher(sparse=sparse).reward(obs, np.array(action, np.float32), nxt,
+                                                    np.array(z, np.float64)))
 
 
 # ---------------------------------------------------------------------------------------
@@ -163,6 +163,25 @@ class TestPointReacherReward:
         got = _reacher_reward((0.0, 0.5), z, action=(0.5, 0.5))
         assert got == pytest.approx(expected, abs=1e-5)
 
+    def test_sparse_goal_term(self):
+        # The original's --sparse s: goal term s·exp(−d²/0.08²). w = (1, 0, 0), g = (0.2, 0).
+        z = (0.0, 0.5, 0.0, 0.2, math.pi, 0.2)
+        assert _reacher_reward((0.2, 0.0), z, sparse=1.0) == pytest.approx(1.0, abs=1e-6)
+        # d = 0.08: exp(−1); d = 0.16 (p = (0.2, 0.16)): 2·exp(−4) with s = 2.
+        assert _reacher_reward((0.28, 0.0), z, sparse=1.0) == pytest.approx(math.exp(-1), abs=1e-6)
+        assert _reacher_reward((0.2, 0.16), z, sparse=2.0) == pytest.approx(2 * math.exp(-4),
+                                                                            abs=1e-6)
+        # the energy and obstacle terms are unchanged: w = (0, 1, 0) → −‖a‖ either way
+        z_energy = (0.25, 0.5, 0.0, 0.2, 0.0, 0.2)
+        assert _reacher_reward((0.7, -0.2), z_energy, action=(0.3, 0.4), sparse=1.0) == \
+            pytest.approx(-0.5, abs=1e-6)
+
+    @pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf", "x"])
+    def test_sparse_must_be_a_positive_number(self, bad):
+        with pytest.raises(TaskRLError, match="PointReacher.*sparse.*PointReacher options: "
+                           "sparse|PointReacher option sparse="):
+            make_family(f"PointReacher:sparse={bad}")
+
     def test_uses_post_step_position(self):
         z = (0.0, 0.5, 0.0, 0.2, math.pi, 0.2)  # goal only
         a = _reacher_reward((0.2, 0.0), z, obs_xy=(-0.9, 0.9))
@@ -192,32 +211,40 @@ def _random_rollouts(env, seed, n_episodes):
     return {k: np.asarray(v, np.float32 if k != "rewards" else np.float64) for k, v in rows.items()}
 
 
+def _sparse_reacher() -> PointReacher:
+    return PointReacher(sparse=1.0)
+
+
 FAMILIES = [PointTrajectory, PointReacher]
+_IDS = ["PointTrajectory", "PointReacher"]
+REWARD_FAMILIES = [*FAMILIES, _sparse_reacher]
+"""The reward checks also run on the sparse goal term (``PointReacher:sparse=1``)."""
+_REWARD_IDS = [*_IDS, "PointReacher-sparse"]
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", REWARD_FAMILIES, ids=_REWARD_IDS)
 def test_batched_reward_equals_step_reward(cls):
     env = cls()
     data = _random_rollouts(env, seed=3, n_episodes=12)
     assert len(data["rewards"]) == 12 * env.horizon
-    batched = cls.reward(data["obs"], data["actions"], data["next_obs"], data["tasks"])
+    batched = env.reward(data["obs"], data["actions"], data["next_obs"], data["tasks"])
     assert batched.shape == data["rewards"].shape
     np.testing.assert_allclose(batched, data["rewards"], rtol=1e-5, atol=1e-6)
     # The check has teeth: rewards vary across the rollouts.
     assert np.std(data["rewards"]) > 1e-3
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", REWARD_FAMILIES, ids=_REWARD_IDS)
 def test_reward_under_other_task_differs(cls):
     # Recomputing under different tasks gives different rewards (the relabeling premise).
     env = cls()
     data = _random_rollouts(env, seed=4, n_episodes=4)
     other = np.roll(data["tasks"], env.horizon, axis=0)
-    r_other = cls.reward(data["obs"], data["actions"], data["next_obs"], other)
+    r_other = env.reward(data["obs"], data["actions"], data["next_obs"], other)
     assert not np.allclose(r_other, data["rewards"])
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", REWARD_FAMILIES, ids=_REWARD_IDS)
 def test_reward_jax_matches_numpy(cls):
     env = cls()
     rng = np.random.default_rng(5)
@@ -226,12 +253,12 @@ def test_reward_jax_matches_numpy(cls):
     nxt = rng.uniform(-1, 1, size=(4, 7, obs_dim)).astype(np.float32)
     act = rng.uniform(-1, 1, size=(4, 7, 2)).astype(np.float32)
     z = env.sample_tasks(rng, 4)[:, None, :]  # broadcasts over the 7 steps
-    ref = cls.reward(obs, act, nxt, z)
+    ref = env.reward(obs, act, nxt, z)
     assert ref.shape == (4, 7)
-    got = cls.reward(jnp.asarray(obs), jnp.asarray(act), jnp.asarray(nxt), jnp.asarray(z), xp=jnp)
+    got = env.reward(jnp.asarray(obs), jnp.asarray(act), jnp.asarray(nxt), jnp.asarray(z), xp=jnp)
     assert isinstance(got, jax.Array)
     np.testing.assert_allclose(np.asarray(got), ref, rtol=1e-4, atol=1e-5)
-    jitted = jax.jit(lambda o, a, n, t: cls.reward(o, a, n, t, xp=jnp))
+    jitted = jax.jit(lambda o, a, n, t: env.reward(o, a, n, t, xp=jnp))
     np.testing.assert_allclose(np.asarray(jitted(obs, act, nxt, z)), ref, rtol=1e-4, atol=1e-5)
 
 
@@ -312,7 +339,7 @@ def test_horizon_and_termination(cls, horizon):
     assert term is False
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", FAMILIES, ids=_IDS)
 def test_gymnasium_env_checker(cls):
     env = cls()
     with warnings.catch_warnings():
@@ -329,7 +356,7 @@ def test_step_before_reset_raises():
 # ---------------------------------------------------------------------------------------
 # Task distribution, eval tasks, set_task
 # ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", FAMILIES, ids=_IDS)
 def test_eval_tasks_fixed(cls):
     a = cls().eval_tasks()
     env = cls()
@@ -375,7 +402,7 @@ def test_point_reacher_task_ranges():
     assert np.all((r_obst >= 0.15 - 1e-6) & (r_obst <= 0.3 + 1e-6))
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", FAMILIES, ids=_IDS)
 def test_sample_tasks_seeded(cls):
     env = cls()
     a = env.sample_tasks(np.random.default_rng(12), 8)
@@ -384,7 +411,7 @@ def test_sample_tasks_seeded(cls):
     assert not np.array_equal(a, env.sample_tasks(np.random.default_rng(13), 8))
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", FAMILIES, ids=_IDS)
 def test_set_task_wrong_size_raises(cls):
     env = cls()
     d = cls.task_dim
@@ -397,7 +424,7 @@ def test_set_task_wrong_size_raises(cls):
         env.set_task(np.full(d, np.nan))
 
 
-@pytest.mark.parametrize("cls", FAMILIES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", FAMILIES, ids=_IDS)
 def test_set_task_takes_effect(cls):
     env = cls()
     z = env.sample_tasks(np.random.default_rng(14), 1)[0]
@@ -414,7 +441,7 @@ def test_set_task_takes_effect(cls):
     o0 = np.zeros(env.observation_space.shape, np.float32)
     o1 = o0.copy()
     o1[-1] = 1 / env.horizon
-    assert r == pytest.approx(float(cls.reward(o0, np.zeros(2), o1, z2)), rel=1e-6, abs=1e-7)
+    assert r == pytest.approx(float(env.reward(o0, np.zeros(2), o1, z2)), rel=1e-6, abs=1e-7)
     # The task vector is copied out (no aliasing of internal state).
     t = env.task
     t[:] = 0
@@ -455,7 +482,7 @@ def test_achieved_goal_maximises_goal_term():
     nxt = np.array([0.4, -0.35, 0.1, 0.0, 0.5], np.float32)
     z = np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.2], np.float32)  # w = (1, 0, 0)
     z[env.goal_slice] = env.achieved_goal(nxt)
-    assert float(PointReacher.reward(nxt, np.zeros(2), nxt, z)) == pytest.approx(0.2, abs=1e-6)
+    assert float(env.reward(nxt, np.zeros(2), nxt, z)) == pytest.approx(0.2, abs=1e-6)
 
 
 def test_point_trajectory_has_no_goal():
