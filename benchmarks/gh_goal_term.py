@@ -120,12 +120,13 @@ def summarise(root: Path, settings: str, terms: list[str], strategies: list[str]
 def markdown(res: dict) -> str:
     lines = []
     for settings, entry in res["settings"].items():
-        lines += ["", f"### {settings}: {entry['seeds']} seeds, {entry['total_steps']} env steps, "
-                  f"{entry['date']}, wall-clock {entry['wall_clock_s'] / 60:.1f} min "
-                  f"(`{entry['command']}`)", "",
-                  "| goal term | strategy | final eval return (mean ± s.e.) | 95 % CI | "
+        title = (f"### {settings}: {entry['seeds']} seeds, {entry['total_steps']} env steps, "
+                 f"{entry['date']}, wall-clock {entry['wall_clock_s'] / 60:.1f} min "
+                 f"(`{entry['command']}`)")
+        header = ("| goal term | strategy | final eval return (mean ± s.e.) | 95 % CI | "
                   "margin vs None (s.e. of the difference) | last 5 evals | fraction of None's "
-                  "steps to None's final |", "|---|---|---|---|---|---|---|"]
+                  "steps to None's final |")
+        lines += ["", title, "", header, "|---|---|---|---|---|---|---|"]
         for term, rows in entry["goal_terms"].items():
             for strategy, r in rows.items():
                 se = "" if r["final_return_se"] is None else f" ± {r['final_return_se']:.2f}"

@@ -21,7 +21,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from taskrl.errors import TaskRLError
-from taskrl.errors import TaskRLError
 from taskrl.tasks import PointReacher, PointTrajectory, make_family
 
 # Peak of the N(0, σ = 0.05) density: 1 / (0.05 · sqrt(2π)).
