@@ -83,24 +83,17 @@ def _cmd_resume(args: argparse.Namespace) -> int:
     return 0
 
 
-RESULTS_DIR = Path("taskrl-results")
-"""Where the read-only commands (eval, report, transfer, skills, fidelity, value-error) write
-by default: under the current directory, never inside a run directory (``--out`` chooses
-another place)."""
-
-
-def _default_out(run_dir: str | Path) -> Path:
-    """``taskrl-results/<run dir name>`` for a run's read-only outputs."""
-    return RESULTS_DIR / Path(run_dir).resolve().name
-
-
 def _cmd_eval(args: argparse.Namespace) -> int:
     """Read-only (:meth:`taskrl.run.Run.open`): nothing in the run directory changes; the one
-    file written is ``taskrl-results/<run>/final.json`` (or ``--out``)."""
+    file written is ``taskrl-results/<run>-<hash>/final.json`` (or ``--out``), replaced only
+    with ``--force``."""
     import numpy as np
 
+    from taskrl.outputs import default_out, refuse_overwrite
     from taskrl.run import Run
 
+    path = Path(args.out) if args.out else default_out([args.run_dir]) / "final.json"
+    refuse_overwrite([path], args.force, "taskrl eval")
     run = Run.open(Path(args.run_dir))
     _print_notes(run)
     try:
@@ -113,7 +106,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     out = {"env_steps": run.trainer.env_steps, "eval_return": float(returns.mean()),
            "eval_return_std": float(returns.std()), "eval_returns": returns.tolist(),
            "checkpoint": str(run.checkpoint)}
-    path = Path(args.out) if args.out else _default_out(run.run_dir) / "final.json"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(out, indent=2))
@@ -147,19 +139,21 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from taskrl.outputs import default_out
     from taskrl.report import write_report
 
-    out = Path(args.out) if args.out else RESULTS_DIR / "report"
+    out = Path(args.out) if args.out else default_out(args.run_dirs, "report")
     if args.with_files and not args.html:
         raise TaskRLError("--with only applies to --html pages; add --html")
     if args.html:
         from taskrl.report.html import write_html_reports
 
         for page in write_html_reports([Path(p) for p in args.run_dirs], out,
-                                       [Path(p) for p in args.with_files or ()]):
+                                       [Path(p) for p in args.with_files or ()],
+                                       force=args.force):
             print(f"page: {page}")
         return 0
-    pngs, md = write_report([Path(p) for p in args.run_dirs], out)
+    pngs, md = write_report([Path(p) for p in args.run_dirs], out, force=args.force)
     print(md.read_text(), end="")
     for p in pngs:
         print(f"figure: {p}")
@@ -169,10 +163,11 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_transfer(args: argparse.Namespace) -> int:
     from taskrl.analysis.transfer import DEFAULT_SEED, write_transfer
+    from taskrl.outputs import default_out
 
     seed = DEFAULT_SEED if args.seed is None else args.seed
     result = write_transfer(args.run_dirs, args.perturb, episodes=args.episodes, seed=seed,
-                            out=args.out or _default_out(args.run_dirs[0]))
+                            out=args.out or default_out(args.run_dirs), force=args.force)
     print(result.markdown, end="")
     print(f"table: {result.md_path}\ndata:  {result.json_path}")
     return 0
@@ -180,8 +175,10 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
 
 def _cmd_skills(args: argparse.Namespace) -> int:
     from taskrl.analysis.skill_report import write_skill_report
+    from taskrl.outputs import default_out
 
-    result = write_skill_report(args.run_dirs, out=args.out or _default_out(args.run_dirs[0]))
+    result = write_skill_report(args.run_dirs, out=args.out or default_out(args.run_dirs),
+                                force=args.force)
     print(result.markdown, end="")
     print(f"table: {result.md_path}\ndata:  {result.json_path}")
     return 0
@@ -192,12 +189,14 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
     :mod:`taskrl.analysis.fidelity`); writes ``taskrl-results/<run>/fidelity.{json,md,png}``
     (or ``--out``), never into the run dir."""
     from taskrl.analysis.fidelity import DEFAULT_SEED, write_fidelity
+    from taskrl.outputs import default_out
 
     strategies = tuple(s for s in args.strategies.split(",") if s)
-    result = write_fidelity(args.run_dir, args.out or _default_out(args.run_dir),
+    result = write_fidelity(args.run_dir, args.out or default_out([args.run_dir]),
                             n_tasks=args.tasks, k=args.candidates, n_cache=args.cache,
                             strategies=strategies, deterministic=not args.stochastic,
-                            seed=DEFAULT_SEED if args.seed is None else args.seed)
+                            seed=DEFAULT_SEED if args.seed is None else args.seed,
+                            force=args.force)
     print(result.markdown, end="")
     print(f"figure: {result.png_path}\ntable:  {result.md_path}\ndata:   {result.json_path}")
     return 0
@@ -209,12 +208,14 @@ def _cmd_value_error(args: argparse.Namespace) -> int:
     ``taskrl-results/<run>/value_error.{json,md}`` (or ``--out``), never into the run dir."""
     from taskrl.analysis.fidelity import DEFAULT_SEED
     from taskrl.analysis.value_error import write_value_error
+    from taskrl.outputs import default_out
 
     strategies = tuple(s for s in args.strategies.split(",") if s)
-    result = write_value_error(args.run_dir, args.out or _default_out(args.run_dir),
+    result = write_value_error(args.run_dir, args.out or default_out([args.run_dir]),
                                n_tasks=args.tasks, k=args.candidates, n_rollouts=args.rollouts,
                                strategies=strategies,
-                               seed=DEFAULT_SEED if args.seed is None else args.seed)
+                               seed=DEFAULT_SEED if args.seed is None else args.seed,
+                               force=args.force)
     print(result.markdown, end="")
     print(f"table: {result.md_path}\ndata:  {result.json_path}")
     return 0
@@ -257,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="evaluate a run's latest checkpoint on the fixed eval tasks")
     e.add_argument("run_dir", help="a run directory")
     e.add_argument("--out", default=None,
-                   help="result file (default taskrl-results/<run>/final.json)")
+                   help="result file (default taskrl-results/<run>-<hash>/final.json)")
+    e.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     e.set_defaults(fn=_cmd_eval)
 
     s = sub.add_parser("sweep", help="a grid of config values x seeds, on a sweep backend "
@@ -280,13 +283,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "layouts and numbers)")
     rp.add_argument("run_dirs", nargs="+", metavar="DIR",
                     help="sweep dirs, run dirs or folders of runs (--html: one page per DIR)")
-    rp.add_argument("--out", default=None, help="output dir (default taskrl-results/report)")
+    rp.add_argument("--out", default=None,
+                    help="output dir (default taskrl-results/report/<first dir>-<hash>)")
+    rp.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     rp.add_argument("--html", action="store_true",
                     help="write DIR-name.html per DIR instead of PNGs and report.md")
     rp.add_argument("--with", dest="with_files", action="append", metavar="PATH",
                     help="(--html) transfer.json / skill_diversity.json files, or folders "
                     "holding them, for the Table 2.1 / 2.2 columns (repeatable; each run's "
-                    "eval/ and taskrl-results/<run>/ are searched anyway)")
+                    "eval/ and taskrl-results/<run>-<hash>/ are searched anyway)")
     rp.set_defaults(fn=_cmd_report)
 
     tr = sub.add_parser("transfer", help="returns on dynamics-perturbed envs (thesis 001 Table 2.1)")
@@ -296,12 +302,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mass, damping, inertia, friction factors (default: the Table 2.1 set, "
                     "each x1.5, inertia x1.3 on Ant)")
     tr.add_argument("--seed", type=int, default=None, help="first reset seed (default 20000000)")
-    tr.add_argument("--out", default=None, help="output dir (default: taskrl-results/<first run>)")
+    tr.add_argument("--out", default=None,
+                    help="output dir (default: taskrl-results/<first run>[+N]-<hash>)")
+    tr.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     tr.set_defaults(fn=_cmd_transfer)
 
     sk = sub.add_parser("skills", help="skill diversity of HiPPO runs (thesis 001 Table 2.2)")
     sk.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
-    sk.add_argument("--out", default=None, help="output dir (default: taskrl-results/<first run>)")
+    sk.add_argument("--out", default=None,
+                    help="output dir (default: taskrl-results/<first run>[+N]-<hash>)")
+    sk.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     sk.set_defaults(fn=_cmd_skills)
 
     fi = _analysis_parser(sub, "fidelity", "relabeling fidelity of a hindsight run: chosen vs "
@@ -333,7 +345,9 @@ def _analysis_parser(sub: argparse._SubParsersAction, name: str, help: str, task
     p.add_argument("--strategies", default=strategies,
                    help=f"comma-separated relabelers (default {strategies})")
     p.add_argument("--seed", type=int, default=None, help="task / reset seed (default 30000000)")
-    p.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>)")
+    p.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
+    p.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     return p
 
 
@@ -345,8 +359,11 @@ def _one_line(exc: BaseException) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run one command. Every failure is one line on stderr and a non-zero exit: 2 for bad
     input or run state (:class:`TaskRLError`, usage errors), 1 for anything else (an internal
-    error), 130 on Ctrl-C; ``--debug`` anywhere (or ``TASKRL_DEBUG=1``) adds the traceback."""
+    error), 75 for a run or sweep stopped by SIGTERM / SIGINT / SIGUSR1 after its checkpoint
+    (:mod:`taskrl.stop`), 130 on a second Ctrl-C; ``--debug`` anywhere (or ``TASKRL_DEBUG=1``) adds the traceback."""
     import traceback
+
+    from taskrl.stop import EXIT_STOPPED, RunStopped
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("TASKRL_DEBUG", "") not in ("", "0")
@@ -358,6 +375,9 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"taskrl: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except RunStopped as exc:  # a stop signal, honoured at a loop boundary (taskrl.stop)
+        print(f"taskrl: {exc}", file=sys.stderr)
+        return EXIT_STOPPED
     except KeyboardInterrupt:
         print("taskrl: interrupted; resume with `taskrl resume RUN_DIR`", file=sys.stderr)
         return 130

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +35,8 @@ from taskrl.checkpoint import (
 )
 from taskrl.config import RunConfig
 from taskrl.errors import NonFiniteEnvError, TaskRLError
+from taskrl.runlock import LOCK_NAME, RunLock
+from taskrl.stop import RunStopped, StopRequest
 from taskrl.trainers import Trainer, make_trainer
 
 
@@ -105,7 +108,7 @@ def _check_new_run_dir(run_dir: Path) -> None:
     if run_dir.exists() and not run_dir.is_dir():
         raise TaskRLError(f"--run-dir {run_dir} is a file, not a directory; pick another "
                           "--run-dir")
-    if run_dir.is_dir() and any(run_dir.iterdir()):
+    if run_dir.is_dir() and any(p.name != LOCK_NAME for p in run_dir.iterdir()):
         raise TaskRLError(
             f"run dir {run_dir} already exists; use `taskrl resume {run_dir}` or pick "
             "another --run-dir"
@@ -142,6 +145,9 @@ class Run:
         self.notes: list[str] = []
         """What opening the run dir found and did (damaged checkpoints skipped, torn log
         lines dropped), one line each, for the CLI to print."""
+        self.lock: RunLock | None = None
+        """The run dir's one-writer lock (:mod:`taskrl.runlock`), held from :meth:`create` /
+        :meth:`resume` until :meth:`close` (which :meth:`train` calls at its end)."""
 
     # ---- construction -----------------------------------------------------------------
     @classmethod
@@ -153,15 +159,25 @@ class Run:
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
         _check_new_run_dir(run_dir)
         trainer = make_trainer(config)
+        lock = RunLock(run_dir)
         try:
+            lock.acquire()
+            _check_new_run_dir(run_dir)  # again under the lock: a writer that just finished
             (run_dir / "eval").mkdir(parents=True, exist_ok=True)
             write_atomic(run_dir / "config.yaml", yaml.safe_dump(config.to_dict(),
                                                                  sort_keys=False))
         except OSError as exc:
+            lock.release()
             _close(trainer)
             raise TaskRLError(f"cannot create run dir {run_dir}: {exc.strerror or exc}; pick "
                               "another --run-dir") from None
-        return cls(run_dir, config, trainer)
+        except BaseException:
+            lock.release()
+            _close(trainer)
+            raise
+        run = cls(run_dir, config, trainer)
+        run.lock = lock
+        return run
 
     @classmethod
     def open(cls, run_dir: Path) -> Run:
@@ -198,7 +214,13 @@ class Run:
         before its last line, nothing is changed and a one-line error says what is wrong."""
         run_dir = Path(run_dir)
         config = load_config(run_dir)
-        run = cls(run_dir, config, make_trainer(config))
+        lock = RunLock(run_dir).acquire()  # before anything is read for writing
+        try:
+            run = cls(run_dir, config, make_trainer(config))
+        except BaseException:
+            lock.release()
+            raise
+        run.lock = lock
         try:
             logs = {p: _read_jsonl(p) for p in (run.metrics_path, run.evals_path)}
             run._restore(write=True)
@@ -216,7 +238,7 @@ class Run:
                                          "during a write)")
                     _write_jsonl(path, keep)
         except BaseException:
-            _close(run.trainer)
+            run.close()
             raise
         return run
 
@@ -270,24 +292,48 @@ class Run:
         from tqdm import tqdm
 
         cfg, tr = self.config, self.trainer
-        writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=tr.env_steps or None)
-        bar = tqdm(total=cfg.total_steps, initial=tr.env_steps, unit="step", disable=not progress,
-                   dynamic_ncols=True, desc=cfg.preset)
+        if self.lock is None:  # a Run built by hand: still one writer
+            self.lock = RunLock(self.run_dir).acquire()
         try:
-            self._schedule(writer, bar)
-        except NonFiniteEnvError as exc:  # a simulator blow-up: stop as a non-finite loss does
-            raise NonFiniteLossError(
-                f"{exc} (training or evaluation after env step {tr.env_steps}); the run stopped "
-                f"and {self._kept()}; check the env (`taskrl check {cfg.env}`)") from None
+            note = budget_note(tr, cfg.total_steps)
+            if note and tr.env_steps < cfg.total_steps:
+                print(f"taskrl: {note}", file=sys.stderr, flush=True)
+            writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=tr.env_steps or None)
+            bar = tqdm(total=cfg.total_steps, initial=tr.env_steps, unit="step",
+                       disable=not progress, dynamic_ncols=True, desc=cfg.preset)
+            try:
+                with StopRequest() as stop:
+                    self._schedule(writer, bar, stop)
+            except NonFiniteEnvError as exc:  # a simulator blow-up: stop as a non-finite loss
+                raise NonFiniteLossError(
+                    f"{exc} (training or evaluation after env step {tr.env_steps}); the run "
+                    f"stopped and {self._kept()}; check the env (`taskrl check {cfg.env}`)"
+                ) from None
+            except OSError as exc:  # a full disk, a quota, a file system gone read-only
+                raise TaskRLError(
+                    f"cannot write to {self.run_dir} ({exc.strerror or exc}) after env step "
+                    f"{tr.env_steps}; the run stopped and {self._kept()}; free space, then "
+                    f"`taskrl resume {self.run_dir}`") from None
+            finally:
+                bar.close()
+                writer.close()
+                _close(tr)
+            curve = self._plot()
         finally:
-            bar.close()
-            writer.close()
-            _close(tr)
-        curve = self._plot()
+            self.close()
         return RunResult(self.run_dir, tr.env_steps, self.last_eval, curve)
 
-    def _schedule(self, writer: Any, bar: Any) -> None:
-        """The loop of :meth:`train`: train, log, evaluate and checkpoint on schedule."""
+    def close(self) -> None:
+        """Stop the trainer's workers and release the run dir's lock (idempotent)."""
+        _close(self.trainer)
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+    def _schedule(self, writer: Any, bar: Any, stop: StopRequest | None = None) -> None:
+        """The loop of :meth:`train`: train, log, evaluate and checkpoint on schedule; after a
+        loop in which a stop signal came (:mod:`taskrl.stop`), checkpoint and raise
+        :class:`~taskrl.stop.RunStopped`."""
         cfg, tr = self.config, self.trainer
         if tr.env_steps == 0 and not read_metrics(self.run_dir):
             self._evaluate_and_log(writer, {"env_steps": 0, "loop": 0})
@@ -301,11 +347,15 @@ class Run:
                 self._evaluate_and_log(writer, row)
             else:
                 self._log(writer, row)
+            saved = None
             if done or tr.env_steps // cfg.checkpoint_every > before // cfg.checkpoint_every:
-                self.save()
+                saved = self.save()
             bar.update(tr.env_steps - before)
             if self.last_eval is not None:
                 bar.set_postfix(eval_return=f"{self.last_eval:.2f}", refresh=False)
+            if stop is not None and stop.requested and not done:
+                saved = saved or self.save()
+                raise RunStopped(self.run_dir, stop.signame, tr.env_steps, saved)
 
     def _evaluate_and_log(self, writer: Any, row: dict[str, Any]) -> None:
         result = self.trainer.evaluate()
@@ -346,7 +396,13 @@ class Run:
         """Write a checkpoint of the full trainer state and prune old ones."""
         path = checkpoint_path(self.ckpt_dir, self.trainer.env_steps)
         meta = {"trainer": self.trainer.state_meta(), "last_eval": self.last_eval}
-        save_checkpoint(path, self.trainer.state_arrays(), meta)
+        try:
+            save_checkpoint(path, self.trainer.state_arrays(), meta)
+        except OSError as exc:  # the temporary file is gone; the older checkpoints are intact
+            raise TaskRLError(
+                f"cannot write checkpoint {path} ({exc.strerror or exc}); the run stopped and "
+                f"{self._kept()}, intact; free space, then `taskrl resume {self.run_dir}`"
+            ) from None
         prune_checkpoints(self.ckpt_dir, self.config.keep_checkpoints)
         return path
 
@@ -354,6 +410,26 @@ class Run:
         from taskrl.report import plot_single_run
 
         return plot_single_run(self.run_dir)
+
+
+def budget_note(trainer: Any, total_steps: int) -> str | None:
+    """What a run with this trainer will train when its loops cannot end at ``total_steps``
+    exactly (None when they can): from the trainer's ``loop_size() -> (env steps per loop,
+    exact, how that number comes about)``."""
+    size = getattr(trainer, "loop_size", None)
+    if size is None:
+        return None
+    steps, exact, how = size()
+    if steps <= 0:
+        return None
+    if exact:
+        end = -(-total_steps // steps) * steps
+        if end == total_steps:
+            return None
+        return (f"total_steps={total_steps} is not a multiple of the {steps} env steps a loop "
+                f"takes ({how}): the run trains to {end}")
+    return (f"a loop takes at least {steps} env steps ({how}), so the run ends at the first "
+            f"loop end at or past total_steps={total_steps}, up to one episode later")
 
 
 def _close(trainer: Any) -> None:

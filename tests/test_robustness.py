@@ -33,8 +33,10 @@ from hypothesis import strategies as st
 from taskrl.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from taskrl.cli import main
 from taskrl.config import CONFIG_TYPES, FIELD_RANGES, Range
+from taskrl.outputs import default_out
 from taskrl.presets import get_preset
 from taskrl.run import read_metrics
+from taskrl.runlock import LOCK_NAME
 
 TINY = [
     "total_steps=300", "warmup_steps=100", "hidden=16,16", "batch_size=32", "updates_per_loop=5",
@@ -67,10 +69,14 @@ def assert_one_line_error(code: int, err: str, status: int = 2) -> str:
 
 
 def snapshot(root: Path) -> dict[str, str]:
-    """Every path under ``root`` with the sha256 of its bytes (directories: ``dir``)."""
+    """Every path under ``root`` with the sha256 of its bytes (directories: ``dir``), but the
+    one-writer lock file, which ``resume`` takes (and records its pid in) before it looks at
+    anything else (taskrl.runlock)."""
     out = {}
     for p in sorted(root.rglob("*")):
         rel = str(p.relative_to(root))
+        if rel == LOCK_NAME:
+            continue
         out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
     return out
 
@@ -219,12 +225,19 @@ def test_read_only_commands_on_a_good_run(run_copy, tmp_path, monkeypatch) -> No
     evals = [r for r in read_metrics(run_copy) if "eval_return" in r]
     assert final["env_steps"] == 300
     assert final["eval_return"] == pytest.approx(evals[-1]["eval_return"], rel=1e-5)
-    # Default output: taskrl-results/<run>/final.json in the current directory, not the run.
+    # Default output: taskrl-results/<run>-<hash of its path>/final.json in the current
+    # directory, not the run; a second eval does not replace it without --force.
     code, _, err = cli("eval", str(run_copy))
     assert code == 0, err
     assert snapshot(run_copy) == before
-    assert json.loads((tmp_path / "taskrl-results" / run_copy.name / "final.json").read_text()
-                      )["env_steps"] == 300
+    default = tmp_path / default_out([run_copy]) / "final.json"
+    assert default.parent.name.startswith(f"{run_copy.name}-")
+    assert json.loads(default.read_text())["env_steps"] == 300
+    stamp = default.stat().st_mtime_ns
+    msg = assert_one_line_error(*cli("eval", str(run_copy))[::2])
+    assert "already exists" in msg and "--force" in msg and default.stat().st_mtime_ns == stamp
+    code, _, err = cli("eval", str(run_copy), "--force")
+    assert code == 0, err
     for argv in (["report", str(run_copy)], ["report", str(run_copy), "--out", str(out / "r")],
                  ["list"], ["list", "all"]):
         code, _, err = cli(*argv)

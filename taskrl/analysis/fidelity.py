@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from taskrl.analysis.output import AnalysisOutput, results_dir, write_json_md
+from taskrl.analysis.output import AnalysisOutput, check_outputs, results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory, TrajectoryCache
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import RelabelContext, ValueFn, candidate_tasks
@@ -345,10 +345,14 @@ def fidelity_png(res: dict[str, Any], path: Path) -> Path:
 
 def write_fidelity(run_dir: Path | str, out: Path | str, n_tasks: int = 1000, k: int = 100,
                    n_cache: int = 10, strategies: Sequence[str] = DEFAULT_STRATEGIES,
-                   seed: int = DEFAULT_SEED, deterministic: bool = True) -> AnalysisOutput:
+                   seed: int = DEFAULT_SEED, deterministic: bool = True,
+                   force: bool = False) -> AnalysisOutput:
     """:func:`fidelity_of_run`, then ``fidelity.{json,md,png}`` in ``out`` (the CLI's default
-    is ``taskrl-results/<run>``; never the run directory)."""
+    is ``taskrl-results/<run>-<hash>``; never the run directory; existing files replaced only
+    with ``force``)."""
     out_dir = results_dir(run_dir, out, "taskrl fidelity")
+    check_outputs(out_dir, ["fidelity.json", "fidelity.md", "fidelity.png"], force,
+                  "taskrl fidelity")
     res = fidelity_of_run(run_dir, n_tasks, k, n_cache, strategies, seed, deterministic)
     md = fidelity_markdown(res)
     json_path, md_path, png = write_json_md(

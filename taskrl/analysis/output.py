@@ -5,13 +5,14 @@ else the analysis adds), and a one-line error when it cannot."""
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from taskrl.errors import TaskRLError
+from taskrl.outputs import refuse_overwrite
 
 
 @dataclass
@@ -45,6 +46,12 @@ def writing(out_dir: Path) -> Iterator[None]:
     except OSError as exc:
         raise TaskRLError(f"cannot write to {out_dir}: {exc.strerror or exc}; pass another "
                           "--out") from None
+
+
+def check_outputs(out_dir: Path, names: Sequence[str], force: bool, command: str) -> None:
+    """Refuse (one line) to replace ``out_dir/<name>`` for any of ``names`` without ``force``;
+    called before the analysis runs, so nothing is computed in vain."""
+    refuse_overwrite([out_dir / n for n in names], force, command)
 
 
 def write_json_md(out_dir: Path, stem: str, result: dict[str, Any], markdown: str,

@@ -23,6 +23,7 @@ from taskrl.analysis.skill_diversity import (
     subtrajectories_from_rollout,
 )
 from taskrl.errors import TaskRLError
+from taskrl.outputs import refuse_overwrite
 
 
 @dataclass
@@ -61,16 +62,19 @@ def skill_diversity_of_run(run_dir: Path, seed: int = 123) -> dict[str, Any]:
             "env_steps": trainer.env_steps, **stats}
 
 
-def write_skill_report(run_dirs: list[str | Path], out: str | Path | None = None) -> SkillReport:
-    """One Table 2.2 row per run; files go to ``out`` (default: the first run's ``eval/``)."""
-    rows = [skill_diversity_of_run(Path(d)) for d in run_dirs]
+def write_skill_report(run_dirs: list[str | Path], out: str | Path | None = None,
+                       force: bool = False) -> SkillReport:
+    """One Table 2.2 row per run; files go to ``out`` (default: the first run's ``eval/``); an
+    existing output is replaced only with ``force``."""
     out_dir = Path(out) if out else Path(run_dirs[0]) / "eval"
+    json_path, md_path = out_dir / "skill_diversity.json", out_dir / "skill_diversity.md"
+    refuse_overwrite([json_path, md_path], force, "taskrl skills")
+    rows = [skill_diversity_of_run(Path(d)) for d in run_dirs]
     out_dir.mkdir(parents=True, exist_ok=True)
     table = format_table(rows, env_header="Env")
     share = format_table(rows, prob="share", env_header="Env")
     markdown = (f"{table}\n\nThe same with per-step shares π_l(a|s,z') / Σ_j π_l(a|s,z_j) in "
                 f"[0, 1] instead of densities:\n\n{share}\n")
-    json_path, md_path = out_dir / "skill_diversity.json", out_dir / "skill_diversity.md"
     json_path.write_text(json.dumps(rows, indent=2))
     md_path.write_text(markdown)
     return SkillReport(rows, markdown, json_path, md_path)

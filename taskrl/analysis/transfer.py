@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from taskrl.errors import TaskRLError
+from taskrl.outputs import refuse_overwrite
 from taskrl.tasks.perturb import (
     Perturbation,
     apply_perturbation,
@@ -201,10 +202,11 @@ def write_transfer(
     episodes: int = 25,
     seed: int = DEFAULT_SEED,
     out: Path | str | None = None,
+    force: bool = False,
 ) -> TransferOutput:
     """:func:`transfer_table` for each run, then ``transfer.json`` and ``transfer.md`` in
     ``out`` (default: the first run's ``eval/``). All runs are checked before any is
-    evaluated, so a bad run dir fails fast."""
+    evaluated, so a bad run dir fails fast; so is an existing output without ``force``."""
     if not run_dirs:
         raise TaskRLError("give at least one run dir")
     _check_episodes(episodes)
@@ -212,6 +214,9 @@ def write_transfer(
     perts = None if perturbations is None else list(perturbations)
     if perts is not None:
         _as_perturbations(perts, "")  # validate strings before the (slow) evaluations
+    out_dir = Path(out) if out is not None else dirs[0] / "eval"
+    json_path, md_path = out_dir / "transfer.json", out_dir / "transfer.md"
+    refuse_overwrite([json_path, md_path], force, "taskrl transfer")
     runs = [load_trained_run(d) for d in dirs]
     results = []
     for name, d, run in zip(_names(dirs), dirs, runs, strict=True):
@@ -219,10 +224,8 @@ def write_transfer(
         results.append({"name": name, "run_dir": str(d), "algo": run.config.algo,
                         "env": run.config.env, "env_steps": int(run.trainer.env_steps),
                         "rows": rows})
-    out_dir = Path(out) if out is not None else dirs[0] / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     md = transfer_markdown(results, episodes, seed)
-    json_path, md_path = out_dir / "transfer.json", out_dir / "transfer.md"
     json_path.write_text(json.dumps({"episodes": episodes, "seed": seed, "runs": results},
                                     indent=2))
     md_path.write_text(md)

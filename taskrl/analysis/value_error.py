@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from taskrl.analysis.fidelity import DEFAULT_SEED, check_arguments, choose_tasks, rollout_tasks
-from taskrl.analysis.output import AnalysisOutput, results_dir, write_json_md
+from taskrl.analysis.output import AnalysisOutput, check_outputs, results_dir, write_json_md
 from taskrl.data.trajectory import Trajectory
 from taskrl.errors import TaskRLError
 from taskrl.relabel.base import ValueFn
@@ -242,10 +242,11 @@ def value_error_markdown(res: dict[str, Any]) -> str:
 
 def write_value_error(run_dir: Path | str, out: Path | str, n_tasks: int = 200, k: int = 100,
                       n_rollouts: int = 16, strategies: Sequence[str] = DEFAULT_STRATEGIES,
-                      seed: int = DEFAULT_SEED) -> AnalysisOutput:
+                      seed: int = DEFAULT_SEED, force: bool = False) -> AnalysisOutput:
     """:func:`value_error_of_run`, then ``value_error.{json,md}`` in ``out`` (never inside the
-    run directory)."""
+    run directory; existing files replaced only with ``force``)."""
     out_dir = results_dir(run_dir, out, "taskrl value-error")
+    check_outputs(out_dir, ["value_error.json", "value_error.md"], force, "taskrl value-error")
     res = value_error_of_run(run_dir, n_tasks, k, n_rollouts, strategies, seed)
     md = value_error_markdown(res)
     json_path, md_path, _ = write_json_md(out_dir, "value_error", res, md)

@@ -130,6 +130,31 @@ def common_grid(steps: list[np.ndarray], values: list[np.ndarray]) -> tuple[np.n
     return grid, np.stack([np.interp(grid, s, v) for s, v in zip(steps, values, strict=True)])
 
 
+def one_per_seed(curves: Sequence[RunCurve]) -> tuple[list[RunCurve], dict[int, int]]:
+    """The runs of one curve label with each seed once: repeated runs of a seed (a rerun, a
+    copy of a run dir) become one curve, their returns averaged on the common grid of their
+    eval steps (the evaluation rows of the first), so a repeat never counts as another seed
+    and never narrows a confidence interval. Also returns {seed: number of runs} for every
+    repeated seed, for the report to flag."""
+    by: dict[int, list[RunCurve]] = {}
+    for c in curves:
+        by.setdefault(c.seed, []).append(c)
+    merged, repeats = [], {}
+    for seed, runs in by.items():
+        if len(runs) == 1:
+            merged.append(runs[0])
+            continue
+        repeats[seed] = len(runs)
+        grid, ys = common_grid([c.steps for c in runs], [c.returns for c in runs])
+        merged.append(replace(runs[0], steps=grid, returns=ys.mean(axis=0)))
+    return merged, repeats
+
+
+def repeats_note(repeats: dict[int, int]) -> str:
+    """``"seed 0 ×3, seed 2 ×2"``: the flag of :func:`one_per_seed`'s repeated seeds."""
+    return ", ".join(f"seed {s} ×{n}" for s, n in sorted(repeats.items()))
+
+
 def aggregate(curves: list[RunCurve]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std over runs on the union of their eval steps (linear interpolation, no
     extrapolation past the shortest run). Returns ``(steps, mean, std)``."""
@@ -151,9 +176,13 @@ def _file_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", text)
 
 
-def write_report(paths: list[Path], out_dir: Path) -> tuple[list[Path], Path]:
-    """One PNG per env (a line per relabeler, mean ± std band) and ``report.md``."""
+def write_report(paths: list[Path], out_dir: Path,
+                 force: bool = False) -> tuple[list[Path], Path]:
+    """One PNG per env (a line per relabeler, mean ± std band) and ``report.md``; files already
+    in ``out_dir`` are replaced only with ``force``."""
     import matplotlib
+
+    from taskrl.outputs import refuse_overwrite
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -161,19 +190,28 @@ def write_report(paths: list[Path], out_dir: Path) -> tuple[list[Path], Path]:
     curves = load_curves(find_run_dirs(paths))
     if not curves:
         raise TaskRLError("the runs hold no evaluations yet; train longer than eval_every")
+    groups = _group(curves)
+    refuse_overwrite([out_dir / "report.md", *(out_dir / f"{_file_name(env)}.png"
+                                               for env in groups)], force, "taskrl report")
     out_dir.mkdir(parents=True, exist_ok=True)
     pngs: list[Path] = []
     lines = [("| env | curve (relabeler or preset, + differing settings) | seeds | env steps | "
               "final eval return (mean ± std) |"),
              "|---|---|---|---|---|"]
-    for env, by_label in sorted(_group(curves).items()):
+    flagged: list[str] = []
+    for env, by_label in sorted(groups.items()):
         fig, ax = plt.subplots(figsize=(6, 4))
-        for label, group in sorted(by_label.items()):
+        for label, runs in sorted(by_label.items()):
+            group, repeats = one_per_seed(runs)
             steps, mean, std = aggregate(group)
             ax.plot(steps, mean, label=f"{label} (n={len(group)})")
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
             finals = np.array([c.returns[-1] for c in group])
-            lines.append(f"| {env} | {label} | {len(group)} | {int(min(c.steps[-1] for c in group))}"
+            seeds = f"{len(group)}" + (f" ({repeats_note(repeats)}: repeats averaged)"
+                                       if repeats else "")
+            if repeats:
+                flagged.append(f"{env} {label}: {repeats_note(repeats)}")
+            lines.append(f"| {env} | {label} | {seeds} | {int(min(c.steps[-1] for c in group))}"
                          f" | {finals.mean():.3f} ± {finals.std():.3f} |")
         ax.set_xlabel("environment steps")
         ax.set_ylabel("eval return")
@@ -184,6 +222,9 @@ def write_report(paths: list[Path], out_dir: Path) -> tuple[list[Path], Path]:
         fig.savefig(png, dpi=110)
         plt.close(fig)
         pngs.append(png)
+    if flagged:
+        lines += ["", "Repeated seeds (runs of one seed averaged into one, so n counts distinct "
+                  "seeds): " + "; ".join(flagged) + "."]
     md = out_dir / "report.md"
     md.write_text("\n".join(lines) + "\n")
     return pngs, md

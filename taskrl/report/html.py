@@ -44,7 +44,15 @@ import numpy as np
 import yaml
 
 from taskrl.errors import TaskRLError
-from taskrl.report.curves import RunCurve, common_grid, find_run_dirs, load_curves, variant_labels
+from taskrl.report.curves import (
+    RunCurve,
+    common_grid,
+    find_run_dirs,
+    load_curves,
+    one_per_seed,
+    repeats_note,
+    variant_labels,
+)
 from taskrl.report.stats import (
     BAND_RESAMPLES,
     CONFIDENCE,
@@ -109,13 +117,14 @@ def _read_manifest(root: Path) -> tuple[dict[str, Any] | None, Path | None]:
 
 
 def _extra_files(run_dirs: Sequence[Path], extra: Iterable[Path]) -> list[Path]:
-    from taskrl.cli import RESULTS_DIR
+    from taskrl.outputs import RESULTS_DIR, default_out
 
     names = ("transfer.json", "skill_diversity.json")
     places: list[Path] = []
     for d in run_dirs:
         places += [d / "eval" / n for n in names]
-        places += [RESULTS_DIR / d.resolve().name / n for n in names]
+        places += [default_out([d]) / n for n in names]
+        places += [RESULTS_DIR / d.resolve().name / n for n in names]  # before the hash names
     for p in map(Path, extra):
         if p.is_dir():
             places += sorted(q for n in names for q in p.rglob(n))
@@ -183,6 +192,15 @@ class Group:
 
     label: str
     curves: list[RunCurve]
+    """One per distinct seed (:func:`~taskrl.report.curves.one_per_seed`)."""
+    repeats: dict[int, int] = field(default_factory=dict)
+    """Seeds that had several runs (averaged into one curve): {seed: runs}."""
+
+    @property
+    def seeds_cell(self) -> str:
+        """The number of distinct seeds, with the repeated ones flagged."""
+        flag = f" ({repeats_note(self.repeats)}: repeats averaged)" if self.repeats else ""
+        return f"{len(self.curves)}{flag}"
 
     @property
     def config(self) -> dict[str, Any]:
@@ -217,7 +235,8 @@ def group_families(curves: Sequence[RunCurve]) -> dict[str, list[Group]]:
     fams: dict[str, dict[str, list[RunCurve]]] = {}
     for c in sorted(curves, key=lambda c: (names[c.run_dir], c.seed, str(c.run_dir))):
         fams.setdefault(family_of(c), {}).setdefault(names[c.run_dir], []).append(c)
-    return {f: [Group(lab, cs) for lab, cs in sorted(g.items())] for f, g in sorted(fams.items())}
+    return {f: [Group(lab, *one_per_seed(cs)) for lab, cs in sorted(g.items())]
+            for f, g in sorted(fams.items())}
 
 
 # ---- formatting --------------------------------------------------------------------------
@@ -394,7 +413,7 @@ def _final_table(family: str, groups: Sequence[Group]) -> tuple[str, str]:
         last = [int(c.steps[-1]) for c in g.curves]
         steps = f"{min(last)}" if min(last) == max(last) else f"{min(last)}–{max(last)}"
         finals = g.finals
-        rows.append([esc(g.label), str(len(g.curves)), steps, _ci(finals),
+        rows.append([esc(g.label), g.seeds_cell, steps, _ci(finals),
                      _num(float(finals.std())), _iqm_cell(finals[:, None])])
         if len(finals) >= MIN_IQM_SEEDS:
             iqm_rows.append((g.label, *iqm_ci(finals[:, None])))
@@ -426,7 +445,7 @@ def _gh_table(family: str, groups: Sequence[Group]) -> str:
     for g in gh:
         rel = str(g.config.get("relabeler"))
         rows.append([esc(t["strategies"].get(rel, rel)), f"<code>{esc(rel)}</code>",
-                     esc(g.label), str(len(g.curves)), _ci(g.finals), _iqm_cell(g.finals[:, None]),
+                     esc(g.label), g.seeds_cell, _ci(g.finals), _iqm_cell(g.finals[:, None]),
                      str(ranked.index(g.label) + 1)])
     panel = t["panels"].get(family)
     cap = (f"Thesis 001 Fig 3.4{panel or ''} layout: strategies in the thesis's order"
@@ -496,7 +515,7 @@ def _table_2_1(family: str, groups: Sequence[Group], sweep: Sweep) -> str:
         ours_init = (float(np.mean(ours["initial"])) if ours and "initial" in ours
                      else float(g.finals.mean()))
         src = "" if ours and "initial" in ours else "<sup>†</sup>"
-        cells = [esc(th["algorithm"]) if th else "–", esc(g.label), str(len(g.curves)),
+        cells = [esc(th["algorithm"]) if th else "–", esc(g.label), g.seeds_cell,
                  f"{_num(ours_init, 2)}{src}", _num(th["initial"], 2) if th else "–"]
         for kind in PERTURBATIONS:
             if ours and kind in ours:
@@ -589,7 +608,7 @@ def _mw_section(family: str, groups: Sequence[Group]) -> str:
             continue
         rows = []
         for g in groups:
-            cells = [esc(g.label), str(len(g.curves))]
+            cells = [esc(g.label), g.seeds_cell]
             cells += [_ci(g.final_metric(k), 1, pct=True) for k in trials]
             finals = g.final_metric(overall)
             cells.append(_ci(finals, 1, pct=True))
@@ -795,8 +814,11 @@ def _check_out(out_dir: Path, sweeps: Sequence[Sweep]) -> None:
 
 
 def write_html_reports(paths: Sequence[Path], out_dir: Path,
-                       extra: Iterable[Path] = ()) -> list[Path]:
-    """One ``<sweep name>.html`` per path in ``out_dir``; returns the files written."""
+                       extra: Iterable[Path] = (), force: bool = False) -> list[Path]:
+    """One ``<sweep name>.html`` per path in ``out_dir``; returns the files written. A page
+    already there is replaced only with ``force``."""
+    from taskrl.outputs import refuse_overwrite
+
     extra = list(extra)
     sweeps = [load_sweep(Path(p), extra) for p in paths]
     _check_out(out_dir, sweeps)
@@ -805,6 +827,7 @@ def write_html_reports(paths: Sequence[Path], out_dir: Path,
         names = [f"{s.root.resolve().parent.name}_{s.name}" for s in sweeps]
     if len(set(names)) < len(names):
         names = [f"{n}_{i}" for i, n in enumerate(names)]
+    refuse_overwrite([out_dir / f"{_slug(n)}.html" for n in names], force, "taskrl report --html")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for s, n in zip(sweeps, names, strict=True):

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import signal
 import traceback
 import weakref
 from collections.abc import Sequence
@@ -38,6 +39,7 @@ from taskrl.checkpoint import ENV_PREFIX, SAMPLER_PREFIX, leaf_key
 from taskrl.errors import NonFiniteEnvError, TaskRLError
 from taskrl.rollout.env_state import get_env_state, set_env_state
 from taskrl.rollout.vector import StepResult, step_slice
+from taskrl.stop import STOP_SIGNALS
 from taskrl.tasks.registry import make_env
 
 EnvState = tuple[np.ndarray, dict[str, Any]]
@@ -132,6 +134,8 @@ def _worker_main(conn: Connection, env_names: list[str], action_repeat: int, lo:
                  shm_name: str, layout: Layout, autoreset: bool, cpu: int | None) -> None:
     """Own envs ``lo:hi``; answer one command per message until ``close`` or a closed pipe."""
     shm = None
+    for s in STOP_SIGNALS:  # the parent stops us (closing the pipe): a Ctrl-C, Slurm's or a
+        signal.signal(s, signal.SIG_IGN)  # sweep's signal to the group checkpoints it first
     try:
         if cpu is not None:
             os.sched_setaffinity(0, {cpu})

@@ -75,6 +75,17 @@ class HindsightTrainer:
             own_candidate=self.config.own_candidate,
         )
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`): whole
+        episodes until ``steps_per_loop``; exact where every episode runs to the horizon (the
+        point families, ``batch_dynamics``)."""
+        cfg, fam = self.config, self.family
+        how = f"whole episodes until steps_per_loop={cfg.steps_per_loop}"
+        if getattr(fam, "batch_dynamics", False):
+            h = fam.horizon
+            return -(-cfg.steps_per_loop // h) * h, True, how + f" of {h} steps each"
+        return cfg.steps_per_loop, False, how
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
         t0 = time.perf_counter()

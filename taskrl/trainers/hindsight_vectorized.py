@@ -41,6 +41,7 @@ from taskrl.config import GHConfig, RunConfig, apply_overrides
 from taskrl.errors import NonFiniteEnvError, TaskRLError
 from taskrl.rollout.episodes import collect_episodes, run_episodes
 from taskrl.run import NonFiniteLossError, Run, read_metrics
+from taskrl.stop import RunStopped, StopRequest
 from taskrl.trainers.hindsight import HindsightTrainer
 
 __all__ = ["VectorizedHindsight", "resume_vectorized", "run_vectorized"]
@@ -310,11 +311,14 @@ class VectorizedHindsight:
                    disable=not progress, dynamic_ncols=True,
                    desc=f"{self.runs[0].config.preset} x{self.n}")
         try:
-            self._schedule(writers, bar)
+            with StopRequest() as stop:
+                self._schedule(writers, bar, stop)
         finally:
             bar.close()
             for w in writers:
                 w.close()
+            for run in self.runs:
+                run.close()  # the run dirs' locks
         for run in self.runs:
             run._plot()
         if self.failed:
@@ -322,7 +326,7 @@ class VectorizedHindsight:
                                         for i, why in sorted(self.failed.items())))
         return [r.run_dir for r in self.runs]
 
-    def _schedule(self, writers: list[Any], bar: Any) -> None:
+    def _schedule(self, writers: list[Any], bar: Any, stop: StopRequest | None = None) -> None:
         first = {i: {"env_steps": 0, "loop": 0} for i, (r, t) in
                  enumerate(zip(self.runs, self.trainers, strict=True))
                  if t.env_steps == 0 and not read_metrics(r.run_dir)}
@@ -361,14 +365,22 @@ class VectorizedHindsight:
                     self.failed[i] = f"{exc} (evaluation after env step {before[i]})"
                 return
             self._sync()
+            stopping = stop is not None and stop.requested
+            saved = {}
             for i in active:
                 tr, cfg = self.trainers[i], self.trainers[i].config
                 if i in self.failed:
                     continue
-                if (tr.env_steps >= cfg.total_steps
+                if (stopping or tr.env_steps >= cfg.total_steps
                         or tr.env_steps // cfg.checkpoint_every > before[i] // cfg.checkpoint_every):
-                    self.runs[i].save()
+                    saved[i] = self.runs[i].save()
                 bar.update(tr.env_steps - before[i])
+            if stopping and saved:  # a stop signal: every seed checkpointed at this loop's end
+                first = min(saved)
+                raise RunStopped(self.runs[first].run_dir.parent, stop.signame,
+                                 self.trainers[first].env_steps,
+                                 f"{len(saved)} checkpoints ({saved[first].name}, ...)",
+                                 resume="taskrl sweep --resume SWEEP_DIR (or resume_vectorized)")
 
 
 def _resolve(preset_or_config: str | RunConfig,

@@ -134,6 +134,12 @@ class HiPPOTrainer(OnPolicyTrainer):
         self.z = np.zeros(cfg.n_envs, np.int32)
         self.next_step = self.commitment.step()
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`)."""
+        cfg = self.config
+        return (cfg.rollout_length * cfg.n_envs, True,
+                f"n_envs {cfg.n_envs} × rollout_length {cfg.rollout_length}")
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
         phase: dict[str, float] = {}

@@ -172,6 +172,12 @@ class HIROTrainer(SamplerTrainer):
         b["tasks"] = np.zeros((n, self.config.batch_size, 0), np.float32)
         return b
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`)."""
+        cfg = self.config
+        return (cfg.steps_per_loop * cfg.n_envs, True,
+                f"n_envs {cfg.n_envs} × steps_per_loop {cfg.steps_per_loop}")
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
         finished: list[float] = []

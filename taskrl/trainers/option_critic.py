@@ -49,6 +49,12 @@ class OptionCriticTrainer(OnPolicyTrainer):
         self.env_steps = 0
         self.loops = 0
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`)."""
+        cfg = self.config
+        return (cfg.rollout_length * cfg.n_envs, True,
+                f"n_envs {cfg.n_envs} × rollout_length {cfg.rollout_length}")
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
         keys = ("obs", "options", "actions", "rewards", "dones")

@@ -54,6 +54,13 @@ class PPOTrainer(OnPolicyTrainer):
         """The training envs when they live in this process (``sampler_workers=0``), else []."""
         return self.sampler.envs
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`)."""
+        cfg = self.config
+        how = f"n_envs {cfg.n_envs} × rollout_length {cfg.rollout_length}" + (
+            f" × action_repeat {cfg.action_repeat}" if cfg.action_repeat > 1 else "")
+        return cfg.rollout_length * cfg.n_envs * cfg.action_repeat, True, how
+
     def train_loop(self) -> dict[str, float]:
         cfg = self.config
         T, N = cfg.rollout_length, cfg.n_envs

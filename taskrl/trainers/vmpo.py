@@ -232,6 +232,12 @@ class VMPOTrainer:
         for batch, core in batches:
             infos.append(self.agent.learn(batch, core))
 
+    def loop_size(self) -> tuple[int, bool, str]:
+        """Env steps per loop, whether exact, and why (:func:`taskrl.run.budget_note`)."""
+        cfg = self.config
+        return (cfg.n_envs * cfg.segment_length, True,
+                f"n_envs {cfg.n_envs} × segment_length {cfg.segment_length}")
+
     def train_loop(self) -> dict[str, float]:
         """Collect one segment per env, store it, and take the learner steps that are due.
 

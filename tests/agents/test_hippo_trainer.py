@@ -146,7 +146,9 @@ def test_skills_cli_on_a_trained_run(tmp_path, capsys, monkeypatch) -> None:
     assert "Cosine Sim." in out
     import json
 
-    row = json.loads((tmp_path / "taskrl-results" / "r" / "skill_diversity.json"
+    from taskrl.outputs import default_out
+
+    row = json.loads((tmp_path / default_out([tmp_path / "r"]) / "skill_diversity.json"
                       ).read_text())[0]
     assert -1.0 <= row["cos_traj_mean"] <= 1.0 + 1e-6
     assert 0.0 <= row["pi_z_share_mean"] <= 1.0 and row["n_subtraj"] > 0

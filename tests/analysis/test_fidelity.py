@@ -22,6 +22,7 @@ from taskrl.analysis.fidelity import (
 )
 from taskrl.cli import main
 from taskrl.errors import TaskRLError
+from taskrl.outputs import default_out
 from taskrl.relabel import RelabelContext
 from taskrl.relabel.base import candidate_tasks
 
@@ -145,7 +146,7 @@ def test_cli_writes_results_outside_the_run_dir(gh_run, tmp_path, monkeypatch, c
     monkeypatch.chdir(tmp_path)
     assert main(["fidelity", str(gh_run), "--tasks", "12", "--candidates", "9", "--cache",
                  "3"]) == 0
-    out = tmp_path / "taskrl-results" / gh_run.name
+    out = tmp_path / default_out([gh_run])
     data = json.loads((out / "fidelity.json").read_text())
     assert data["n"] == 12 and data["k"] == 9 and data["n_cache"] == 3
     assert data["terms"] == ["goal", "energy", "safety"]  # PointReacher.reward_term_names

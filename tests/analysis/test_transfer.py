@@ -18,6 +18,7 @@ from taskrl.analysis.transfer import (
 from taskrl.cli import main
 from taskrl.config import PPOConfig
 from taskrl.errors import TaskRLError
+from taskrl.outputs import default_out
 from taskrl.run import Run
 from taskrl.tasks.registry import make_env
 from taskrl.trainers.ppo import ActionRepeat
@@ -120,7 +121,7 @@ def test_cli_prints_the_table_and_writes_outside_the_run(trained, capsys, tmp_pa
                  "--perturb", "inertia=0.5"]) == 0
     out = capsys.readouterr().out
     assert "| initial |" in out and "| mass ×2 |" in out and "| inertia ×0.5 |" in out
-    md = tmp_path / "taskrl-results" / trained.name / "transfer.md"
+    md = tmp_path / default_out([trained]) / "transfer.md"
     assert md.exists() and md.with_suffix(".json").exists()
     assert sorted(p.name for p in trained.rglob("*")) == before
     assert md.read_text() in out

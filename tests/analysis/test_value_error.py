@@ -16,6 +16,7 @@ from taskrl.analysis.fidelity import candidate_rng, rollout_tasks
 from taskrl.analysis.value_error import OWN, mc_values, value_error, value_error_markdown
 from taskrl.cli import main
 from taskrl.errors import TaskRLError
+from taskrl.outputs import default_out
 from taskrl.relabel import RelabelContext
 from taskrl.relabel.base import candidate_tasks
 
@@ -125,7 +126,7 @@ def test_cli_on_a_trained_run_writes_outside_it(gh_run, tmp_path, monkeypatch, c
     monkeypatch.chdir(tmp_path)
     assert main(["value-error", str(gh_run), "--tasks", "6", "--candidates", "5",
                  "--rollouts", "2"]) == 0
-    out = tmp_path / "taskrl-results" / gh_run.name
+    out = tmp_path / default_out([gh_run])
     data = json.loads((out / "value_error.json").read_text())
     assert data["n"] == 6 and data["k"] == 5 and data["n_rollouts"] == 2
     assert data["env"] == "PointReacher" and data["s0_max_abs_diff"] == 0.0
