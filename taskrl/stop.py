@@ -25,7 +25,7 @@ STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
 EXIT_STOPPED = 75
 """Exit status of a run or sweep stopped by a signal after its checkpoint (sysexits'
 EX_TEMPFAIL: "try again later" — with ``taskrl resume`` / ``taskrl sweep --resume``)."""
-DUPLICATE_WINDOW_S = 1.0
+DUPLICATE_WINDOW_S = 5.0
 
 
 class RunStopped(Exception):

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Protocol, Self, runtime_checkable
 
 from taskrl.errors import TaskRLError
+from taskrl.stop import StopRequest
 
 
 class TrialState(str, Enum):
@@ -37,6 +38,9 @@ class TrialState(str, Enum):
     RUNNING = "running"
     DONE = "done"
     FAILED = "failed"
+    STOPPED = "stopped"
+    """Stopped by a signal after its checkpoint (exit status 75, :mod:`taskrl.stop`), or never
+    started because the sweep was stopped: ``taskrl sweep --resume`` continues it."""
 
 
 @dataclass(frozen=True)
@@ -102,7 +106,7 @@ class TrialResult:
 
     @property
     def finished(self) -> bool:
-        return self.state in (TrialState.DONE, TrialState.FAILED)
+        return self.state in (TrialState.DONE, TrialState.FAILED, TrialState.STOPPED)
 
 
 @dataclass
@@ -114,6 +118,7 @@ class SweepProgress:
     running: int = 0
     done: int = 0
     failed: int = 0
+    stopped: int = 0
     best_eval_return: float | None = None
     best_trial: str | None = None
     changed: list[TrialResult] = field(default_factory=list)
@@ -121,7 +126,7 @@ class SweepProgress:
 
     @property
     def total(self) -> int:
-        return self.pending + self.running + self.done + self.failed
+        return self.pending + self.running + self.done + self.failed + self.stopped
 
     @property
     def finished(self) -> bool:
@@ -130,8 +135,9 @@ class SweepProgress:
     def line(self) -> str:
         best = ("" if self.best_eval_return is None
                 else f"; best eval return {self.best_eval_return:.3f} ({self.best_trial})")
-        return (f"{self.done}/{self.total} done, {self.running} running, {self.failed} failed, "
-                f"{self.pending} pending{best}")
+        stopped = f", {self.stopped} stopped" if self.stopped else ""
+        return (f"{self.done}/{self.total} done, {self.running} running, {self.failed} failed"
+                f"{stopped}, {self.pending} pending{best}")
 
 
 @runtime_checkable
@@ -161,6 +167,11 @@ class SweepBackend(Protocol):
     def cancel(self) -> None:
         """Stop running trials, fail pending ones."""
 
+    def interrupt(self, signum: int) -> None:
+        """A graceful stop: send ``signum`` to every running trial (each checkpoints and exits
+        with status 75, then counts as ``stopped``), start nothing more, and mark the pending
+        trials ``stopped``; :meth:`wait` returns once the running ones have exited."""
+
     def __enter__(self) -> Self: ...
 
     def __exit__(self, *exc: object) -> None: ...
@@ -183,9 +194,14 @@ class PollingBackend:
         raise NotImplementedError
 
     def wait(self, on_progress: Callable[[SweepProgress], None] | None = None,
-             fail_fast: bool = False) -> list[TrialResult]:
-        first, self._fail_fast, best = True, fail_fast, None
+             fail_fast: bool = False, stop: StopRequest | None = None) -> list[TrialResult]:
+        """:meth:`SweepBackend.wait`; ``stop``: a :class:`~taskrl.stop.StopRequest` whose
+        signal, once it comes, is passed on to the trials (:meth:`SweepBackend.interrupt`)."""
+        first, self._fail_fast, best, passed_on = True, fail_fast, None, False
         while True:
+            if stop is not None and stop.requested and not passed_on:
+                self.interrupt(stop.signum)  # type: ignore[attr-defined]
+                passed_on = True
             progress = self.poll()
             if on_progress is not None and (progress.changed or first
                                             or progress.best_eval_return != best):
@@ -211,9 +227,23 @@ class PollingBackend:
         return SweepProgress(
             pending=counts[TrialState.PENDING], running=counts[TrialState.RUNNING],
             done=counts[TrialState.DONE], failed=counts[TrialState.FAILED],
+            stopped=counts[TrialState.STOPPED],
             best_eval_return=None if best is None else best.eval_return,
             best_trial=None if best is None else best.trial.name, changed=changed,
         )
+
+
+def stopped_note(code: int | None) -> str:
+    """What a trial that exited with ``code`` (:data:`~taskrl.stop.EXIT_STOPPED`) left."""
+    return (f"exit code {code}: checkpointed on a stop signal; continue with `taskrl sweep "
+            "--resume`")
+
+
+def stop_pending(pending: Iterable[TrialResult], changed: list[TrialResult]) -> None:
+    """Mark trials that never started ``stopped`` (:meth:`SweepBackend.interrupt`)."""
+    for r in pending:
+        r.state, r.error = TrialState.STOPPED, "not started: the sweep was stopped"
+        changed.append(r)
 
 
 def latest_metrics(run_dir: Path) -> tuple[int | None, float | None]:
@@ -298,10 +328,12 @@ def run_trials(backend: SweepBackend, trials: Sequence[Trial], fail_fast: bool =
                 echo(f"{r.trial.name}: done in {r.wall_s:.0f} s")
             elif r.state is TrialState.FAILED:
                 echo(f"{r.trial.name}: FAILED ({r.error})")
+            elif r.state is TrialState.STOPPED:
+                echo(f"{r.trial.name}: stopped ({r.error})")
         if any(r.finished for r in p.changed) or p.best_eval_return != best[0]:
             echo(f"[{time.time() - t0:.0f} s] {p.line()}")
         best[0] = p.best_eval_return
 
-    with backend:
+    with backend, StopRequest() as stop:  # a stop signal goes on to the trials
         backend.submit(trials)
-        return backend.wait(on_progress=report, fail_fast=fail_fast)
+        return backend.wait(on_progress=report, fail_fast=fail_fast, stop=stop)

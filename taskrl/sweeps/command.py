@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from taskrl.errors import TaskRLError
+from taskrl.stop import EXIT_STOPPED, RunStopped
 from taskrl.sweeps.base import SweepBackend, TrialResult, TrialState, default_jobs, run_trials
 from taskrl.sweeps.plan import (
     SweepPlan,
@@ -117,6 +119,11 @@ def run_sweep(args: argparse.Namespace) -> int:
         plan.record(r)
     plan.write()
     print(f"sweep dir: {plan.root}\nreport:    taskrl report {plan.root}")
+    stopped = [r.trial.name for r in results if r.state is TrialState.STOPPED]
+    if stopped:  # a stop signal, passed on to the trials: each checkpointed
+        print(f"taskrl: sweep stopped ({len(stopped)} trials checkpointed or not started); "
+              f"continue with `taskrl sweep --resume {plan.root}`", file=sys.stderr)
+        return EXIT_STOPPED
     failed = [r.trial.name for r in results if r.state is not TrialState.DONE]
     if failed:
         raise TaskRLError(f"{', '.join(failed)} failed; their logs are in {plan.root}; continue "
@@ -160,9 +167,9 @@ def _run_vectorized(plan: SweepPlan) -> int:
         try:
             run_dirs = run_vectorized(plan.preset, [t.seed for t in mine], plan.root, overrides,
                                       run_dirs=run_dirs)
-        except BaseException:
-            for t in mine:
-                t.state = "failed"
+        except BaseException as exc:
+            for t in mine:  # a stop signal: every seed checkpointed (taskrl.stop)
+                t.state = "stopped" if isinstance(exc, RunStopped) else "failed"
             plan.write()
             raise
         for t, run_dir in zip(mine, run_dirs, strict=True):

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import IO, Any, Self
 
 from taskrl.errors import TaskRLError
+from taskrl.stop import EXIT_STOPPED
 from taskrl.sweeps.base import (
     PollingBackend,
     SweepProgress,
@@ -21,6 +22,8 @@ from taskrl.sweeps.base import (
     default_jobs,
     die_with_parent,
     latest_metrics,
+    stop_pending,
+    stopped_note,
 )
 
 
@@ -55,6 +58,7 @@ class LocalBackend(PollingBackend):
         self._changed: list[TrialResult] = []
         self._fail_fast = False
         self._stamps: dict[str, tuple[int, int]] = {}
+        self._interrupted: int | None = None
 
     # ---- the SweepBackend protocol ------------------------------------------------------
     def submit(self, trials: Iterable[Trial]) -> None:
@@ -76,6 +80,15 @@ class LocalBackend(PollingBackend):
         for run in self._running.values():
             self._refresh(run.result)
         return self._progress()
+
+    def interrupt(self, signum: int) -> None:
+        """Pass a stop signal on to the running trials (:meth:`SweepBackend.interrupt`)."""
+        self._interrupted = signum
+        stop_pending(self._pending, self._changed)
+        self._pending.clear()
+        for run in self._running.values():
+            if run.proc.poll() is None:
+                run.proc.send_signal(signum)
 
     def cancel(self) -> None:
         while self._pending:
@@ -103,7 +116,7 @@ class LocalBackend(PollingBackend):
 
     # ---- internals ----------------------------------------------------------------------
     def _start_queued(self) -> None:
-        while self._pending and len(self._running) < self.jobs:
+        while self._pending and len(self._running) < self.jobs and self._interrupted is None:
             r = self._pending.popleft()
             trial = r.trial
             trial.run_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -118,6 +131,9 @@ class LocalBackend(PollingBackend):
                     stderr=subprocess.STDOUT if log is not None else None,
                     env={**os.environ, "PYTHONUNBUFFERED": "1"},
                     preexec_fn=die_with_parent,  # noqa: PLW1509 - no orphan trial
+                    # its own session: a Ctrl-C at the terminal reaches the driver only, which
+                    # passes it on once (interrupt), so the trial checkpoints instead of dying
+                    start_new_session=True,
                 )
             except OSError as exc:
                 if log is not None:
@@ -142,6 +158,8 @@ class LocalBackend(PollingBackend):
             self._refresh(r)
             if code == 0:
                 r.state = TrialState.DONE
+            elif code == EXIT_STOPPED:
+                r.state, r.error = TrialState.STOPPED, stopped_note(code)
             else:
                 r.state = TrialState.FAILED
                 where = f"see {r.trial.log}" if r.trial.log is not None else "see stderr above"

@@ -47,6 +47,8 @@ from typing import Any, Self
 
 from taskrl.atomic import TMP_SUFFIX, write_atomic
 from taskrl.errors import TaskRLError
+from taskrl.runlock import LOCK_NAME, RunLock
+from taskrl.stop import EXIT_STOPPED
 from taskrl.sweeps.base import (
     PollingBackend,
     SweepProgress,
@@ -55,6 +57,8 @@ from taskrl.sweeps.base import (
     TrialState,
     die_with_parent,
     latest_metrics,
+    stop_pending,
+    stopped_note,
 )
 
 RUN_DIR = "\0RUN_DIR\0"
@@ -81,11 +85,11 @@ def _append_only(rel: str) -> bool:
 
 def _files(run_dir: Path) -> list[str]:
     """Relative paths of a run dir's complete files: checkpoints first (see the module
-    docstring), temporary files left out."""
+    docstring), temporary files and the one-writer lock (each side holds its own) left out."""
     if not run_dir.is_dir():
         return []
     rels = [p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*") if p.is_file()]
-    rels = [r for r in rels if not r.endswith(TMP_SUFFIX)]
+    rels = [r for r in rels if not r.endswith(TMP_SUFFIX) and r != LOCK_NAME]
     return sorted(rels, key=lambda r: (not r.startswith("checkpoints/"), r))
 
 
@@ -168,6 +172,11 @@ class TrialWorker:
             self.log_sent += len(log)
         return code, changed, present, log
 
+    def signal(self, signum: int) -> None:
+        """Pass a stop signal on to the run's process (it checkpoints and exits, status 75)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signum)
+
     def stop(self) -> None:
         """Stop the run's process (if still running) and remove the scratch dir."""
         if self.proc is not None and self.proc.poll() is None:
@@ -187,6 +196,7 @@ class _Attempt:
     ref: Any  # the outstanding start / sync call (None: the next sync is due at the next poll)
     started: bool
     t0: float
+    asked: float = 0.0  # when ``ref`` was issued (a call unanswered for sync_timeout: lost)
 
 
 @contextlib.contextmanager
@@ -227,7 +237,8 @@ class RayBackend(PollingBackend):
 
     def __init__(self, jobs: int | None = None, address: str | None = None,
                  cpus_per_trial: float = 1.0, max_retries: int = 3, poll_interval: float = 1.0,
-                 num_cpus: int | None = None, python: str | None = None) -> None:
+                 num_cpus: int | None = None, python: str | None = None,
+                 sync_timeout: float | None = None) -> None:
         if jobs is not None and int(jobs) < 1:
             raise TaskRLError(f"--jobs must be at least 1, got {jobs}")
         if cpus_per_trial <= 0:
@@ -251,6 +262,15 @@ class RayBackend(PollingBackend):
         self._running: dict[str, _Attempt] = {}
         self._changed: list[TrialResult] = []
         self._fail_fast = False
+        self._interrupted: int | None = None
+        self._locks: dict[str, RunLock] = {}
+        """The home run dir's lock of every trial between its first start and its end: the
+        driver is that dir's one writer (a `taskrl resume` of it meanwhile is refused)."""
+        env_timeout = os.environ.get("TASKRL_RAY_SYNC_TIMEOUT")
+        self.sync_timeout = float(sync_timeout if sync_timeout is not None
+                                  else env_timeout or 300.0)
+        """Seconds a start / sync call may stay unanswered before its attempt counts as lost
+        (a hung or partitioned node) and the trial is retried."""
 
     # ---- connection ---------------------------------------------------------------------
     def connect(self) -> None:
@@ -323,16 +343,30 @@ class RayBackend(PollingBackend):
             self._start_queued()
         return self._progress()
 
+    def interrupt(self, signum: int) -> None:
+        """Pass a stop signal on to every running trial's process, wherever it runs; their
+        checkpoints come home with the last syncs (:meth:`SweepBackend.interrupt`)."""
+        self._interrupted = signum
+        stop_pending(self._pending, self._changed)
+        for r in self._pending:
+            self._unlock(r)
+        self._pending.clear()
+        for att in self._running.values():
+            with contextlib.suppress(Exception):
+                att.actor.signal.remote(signum)
+
     def cancel(self) -> None:
         while self._pending:
             r = self._pending.popleft()
             r.state, r.error = TrialState.FAILED, "cancelled before it started"
+            self._unlock(r)
             self._changed.append(r)
         for name, att in list(self._running.items()):
             del self._running[name]
             self._end(att)
             r = att.result
             r.state, r.error = TrialState.FAILED, "cancelled" + self._where_log(r)
+            self._unlock(r)
             self._changed.append(r)
 
     def __enter__(self) -> Self:
@@ -352,17 +386,30 @@ class RayBackend(PollingBackend):
         argv: list[Any] = local.argv(python="\0PY\0")
         return [self.python if a == "\0PY\0" else a for a in argv]
 
+    def _unlock(self, r: TrialResult) -> None:
+        lock = self._locks.pop(r.trial.name, None)
+        if lock is not None:
+            lock.release()
+
     def _start_queued(self) -> None:
         while self._pending and (self.jobs is None or len(self._running) < self.jobs):
             r = self._pending.popleft()
             trial = self._attempt_trial[r.trial.name]
             run_dir = r.trial.run_dir
+            if r.trial.name not in self._locks:
+                try:
+                    self._locks[r.trial.name] = RunLock(run_dir).acquire()
+                except TaskRLError as exc:
+                    r.state, r.error = TrialState.FAILED, str(exc)
+                    self._changed.append(r)
+                    continue
             files = {rel: (run_dir / rel).read_bytes() for rel in _files(run_dir)}
             env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
             actor = self._actor_cls.remote()
             ref = actor.start.remote(files, self._argv(trial), env)
             r.attempts += 1
-            self._running[r.trial.name] = _Attempt(r, actor, ref, False, time.time())
+            now = time.time()
+            self._running[r.trial.name] = _Attempt(r, actor, ref, False, now, now)
 
     def _collect(self) -> None:
         """Handle every start / sync call that has returned; issue the next sync."""
@@ -370,8 +417,17 @@ class RayBackend(PollingBackend):
         if not self._running:
             return
         by_ref = {a.ref: a for a in self._running.values() if a.ref is not None}
-        ready, _ = (ray.wait(list(by_ref), num_returns=len(by_ref), timeout=0) if by_ref
-                    else ([], []))
+        ready, waiting = (ray.wait(list(by_ref), num_returns=len(by_ref), timeout=0) if by_ref
+                          else ([], []))
+        now = time.time()
+        for ref in waiting:  # a node that stopped answering: the attempt is lost
+            att = by_ref[ref]
+            if now - att.asked > self.sync_timeout:
+                # Its process may still run there, writing its own scratch dir: nothing of it
+                # comes home again (only current attempts are synced), so the retry is the one
+                # writer of the trial's run dir.
+                self._lost(att, f"no answer for {now - att.asked:.0f} s (sync_timeout "
+                                f"{self.sync_timeout:g} s)", graceful=False)
         for ref in ready:
             att = by_ref[ref]
             r = att.result
@@ -398,16 +454,22 @@ class RayBackend(PollingBackend):
             r.env_steps, r.eval_return = latest_metrics(r.trial.run_dir)
             if code == 0:
                 r.state = TrialState.DONE
+                self._unlock(r)
                 self._changed.append(r)
-            elif code < 0:
+            elif code == EXIT_STOPPED:
+                r.state, r.error = TrialState.STOPPED, stopped_note(code)
+                self._unlock(r)
+                self._changed.append(r)
+            elif code < 0 and self._interrupted is None:
                 self._retry_or_fail(r, f"its process was killed by signal {-code}")
             else:
                 r.state = TrialState.FAILED
                 r.error = f"exit code {code}" + self._where_log(r)
+                self._unlock(r)
                 self._changed.append(r)
         for att in self._running.values():  # one sync per running trial per poll
             if att.ref is None:
-                att.ref = att.actor.sync.remote()
+                att.ref, att.asked = att.actor.sync.remote(), time.time()
 
     def _apply(self, r: TrialResult, changed: dict[str, tuple[str, bytes]], present: list[str],
                log: bytes) -> None:
@@ -435,15 +497,17 @@ class RayBackend(PollingBackend):
             with open(r.trial.log, "ab") as f:
                 f.write(data)
 
-    def _lost(self, att: _Attempt, why: str) -> None:
+    def _lost(self, att: _Attempt, why: str, graceful: bool = True) -> None:
         self._running.pop(att.result.trial.name, None)
-        self._end(att)
+        self._end(att, graceful)
         self._retry_or_fail(att.result, f"lost its Ray worker ({why})")
 
     def _retry_or_fail(self, r: TrialResult, why: str) -> None:
-        if r.attempts > self.max_retries:
+        if r.attempts > self.max_retries or self._interrupted is not None:
             r.state = TrialState.FAILED
-            r.error = f"{why}; gave up after {r.attempts} attempts" + self._where_log(r)
+            r.error = (f"{why}; gave up after {r.attempts} attempts" if self._interrupted is None
+                       else f"{why} while the sweep was stopping") + self._where_log(r)
+            self._unlock(r)
             self._changed.append(r)
             return
         resume = (r.trial.run_dir / "config.yaml").is_file() and r.trial.command is None
@@ -452,6 +516,7 @@ class RayBackend(PollingBackend):
                 run_dir=r.trial.run_dir, resume=True, log=r.trial.log, name=r.trial.name)
             how = "resuming from its last checkpoint"
         else:
+            self._unlock(r)  # not the lock file of a removed dir: a new one for the new start
             shutil.rmtree(r.trial.run_dir, ignore_errors=True)
             self._attempt_trial[r.trial.name] = r.trial
             how = "starting it again"
@@ -461,11 +526,13 @@ class RayBackend(PollingBackend):
         self._changed.append(r)
         self._pending.appendleft(r)
 
-    def _end(self, att: _Attempt) -> None:
-        """Stop an attempt's actor (its scratch dir removed where its node still lives)."""
+    def _end(self, att: _Attempt, graceful: bool = True) -> None:
+        """Stop an attempt's actor (its scratch dir removed where its node still lives);
+        ``graceful=False`` (an actor that stopped answering): kill it without asking."""
         ray = self._ray
-        with contextlib.suppress(Exception):
-            ray.get(att.actor.stop.remote(), timeout=15)
+        if graceful:
+            with contextlib.suppress(Exception):
+                ray.get(att.actor.stop.remote(), timeout=15)
         with contextlib.suppress(Exception):
             ray.kill(att.actor)
 
