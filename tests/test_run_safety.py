@@ -332,3 +332,25 @@ def test_lock_file_is_not_run_content(tmp_path: Path) -> None:
         info = json.loads((tmp_path / "r" / LOCK_NAME).read_text())
         assert info["pid"] == os.getpid()
     Run.create(_quickstart(total_steps=100), tmp_path / "r").close()
+
+
+def test_outputs_of_two_sweeps_seed0_never_collide(tmp_path: Path, monkeypatch) -> None:
+    """`seed0` of two sweeps: eval and report write to two places (name + hash of the full
+    path), and neither replaces an earlier output without --force."""
+    from taskrl.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    runs = []
+    for sweep in ("a", "b"):
+        run = Run.create(_quickstart(total_steps=100, seed=0), tmp_path / sweep / "seed0")
+        run.train(progress=False)
+        runs.append(tmp_path / sweep / "seed0")
+    for r in runs:
+        assert main(["eval", str(r)]) == 0
+        assert main(["report", str(r)]) == 0
+    finals = sorted(tmp_path.glob("taskrl-results/seed0-*/final.json"))
+    reports = sorted(tmp_path.glob("taskrl-results/report/seed0-*/report.md"))
+    assert len(finals) == 2 and len(reports) == 2
+    assert main(["eval", str(runs[0])]) == 2
+    assert main(["report", str(runs[0])]) == 2
+    assert main(["report", str(runs[0]), "--force"]) == 0

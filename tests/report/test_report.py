@@ -132,3 +132,30 @@ def test_sweep_then_report(tmp_path: Path, n_seeds: int) -> None:
     assert (air["seeds"], air["env steps"]) == (str(n_seeds), "200")
     (trials,) = tables(html, "trials")  # the sweep's own manifest, sweep.json
     assert [r[1] for r in trials[1:]] == ["done"] * n_seeds
+
+
+def test_repeated_seeds_count_once_and_are_flagged(tmp_path: Path) -> None:
+    """Three runs of seed 0 and one of seed 1: two seeds, seed 0's repeats averaged into one
+    curve (its final 2.0 from 1, 2, 3), the std over the two seeds, the repeat named."""
+    for i, final in enumerate([1.0, 2.0, 3.0]):
+        _fake_run(tmp_path / f"a{i}" / "seed0", "air", 0, [0.0, final])
+    _fake_run(tmp_path / "b" / "seed1", "air", 1, [0.0, 4.0])
+    _, md = write_report([tmp_path], tmp_path / "out")
+    table = md.read_text()
+    assert ("| PointReacher | air | 2 (seed 0 ×3: repeats averaged) | 100 | 3.000 ± 1.000 |"
+            in table), table
+    assert "Repeated seeds" in table and "PointReacher air: seed 0 ×3" in table
+    from taskrl.report.html import group_families
+
+    (group,) = group_families(load_curves(find_run_dirs([tmp_path])))["PointReacher"]
+    assert len(group.curves) == 2 and group.repeats == {0: 3}
+    np.testing.assert_allclose(sorted(group.finals), [2.0, 4.0])
+    assert group.seeds_cell == "2 (seed 0 ×3: repeats averaged)"
+
+
+def test_report_never_replaces_an_earlier_one_without_force(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "runs" / "seed0", "air", 0, [0.0, 1.0])
+    write_report([tmp_path / "runs"], tmp_path / "out")
+    with pytest.raises(Exception, match="already exists.*--force"):
+        write_report([tmp_path / "runs"], tmp_path / "out")
+    write_report([tmp_path / "runs"], tmp_path / "out", force=True)

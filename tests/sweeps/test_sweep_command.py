@@ -210,3 +210,40 @@ def test_vectorize_runs_the_real_vectorised_trainer(tmp_path: Path) -> None:
         config = yaml.safe_load((out / f"seed{s}" / "config.yaml").read_text())
         assert config["seed"] == s and config["batch_size"] == 16
         assert comparable(out / f"seed{s}")["metrics"][-1]["env_steps"] >= 100
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_stop_signal_to_the_driver_checkpoints_every_trial(tmp_path: Path, references: Path,
+                                                             sig: signal.Signals) -> None:
+    """SIGTERM / SIGINT to `taskrl sweep` while both trials run: it passes the signal on, each
+    trial checkpoints at its loop's end (exit 75, `stopped` in the manifest), the driver exits
+    75 with the `--resume` command, and `--resume` ends both equal to uninterrupted runs."""
+    out = tmp_path / "s"
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "taskrl.cli", "sweep", "quickstart", *TRIAL, "--seeds", "2",
+         "--jobs", "2", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and driver.poll() is None:
+        time.sleep(0.1)
+        if all(list((out / f"seed{s}" / "checkpoints").glob("ckpt_*.npz")) for s in (0, 1)):
+            break
+    driver.send_signal(sig)
+    code = driver.wait(timeout=120)
+    err = driver.stderr.read()
+    assert code == 75, err[-3000:]
+    assert f"continue with `taskrl sweep --resume {out}`" in err.strip().splitlines()[-1]
+    trials = json.loads((out / "sweep.json").read_text())["trials"]
+    assert [t["state"] for t in trials] == ["stopped", "stopped"], trials
+    assert scratch_processes(str(out)) == []
+    for s in (0, 1):
+        log = (out / f"seed{s}.log").read_text()
+        assert f"stopped by {sig.name} at env step" in log, log[-2000:]
+        step = int(log.split(f"stopped by {sig.name} at env step ")[1].split()[0])
+        assert list((out / f"seed{s}" / "checkpoints").glob(f"ckpt_{step:010d}.npz"))
+    proc = subprocess.run([sys.executable, "-m", "taskrl.cli", "sweep", "--resume", str(out)],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for s in (0, 1):
+        assert comparable(out / f"seed{s}") == comparable(references / f"seed{s}"), s
