@@ -235,8 +235,10 @@ class PollingBackend:
 
 def stopped_note(code: int | None) -> str:
     """What a trial that exited with ``code`` (:data:`~taskrl.stop.EXIT_STOPPED`) left."""
-    return (f"exit code {code}: checkpointed on a stop signal; continue with `taskrl sweep "
-            "--resume`")
+    if code == EXIT_STOPPED:
+        return "exit code 75: checkpointed on a stop signal; continue with `taskrl sweep --resume`"
+    return (f"exit code {code}: stopped by the signal before its first loop; `taskrl sweep "
+            "--resume` starts it again")
 
 
 def stop_pending(pending: Iterable[TrialResult], changed: list[TrialResult]) -> None:

@@ -158,7 +158,10 @@ class LocalBackend(PollingBackend):
             self._refresh(r)
             if code == 0:
                 r.state = TrialState.DONE
-            elif code == EXIT_STOPPED:
+            elif code == EXIT_STOPPED or (self._interrupted is not None
+                                          and code == -self._interrupted):
+                # the second case: the signal came before the run's first loop (nothing to
+                # checkpoint yet; --resume starts it again)
                 r.state, r.error = TrialState.STOPPED, stopped_note(code)
             else:
                 r.state = TrialState.FAILED

@@ -456,7 +456,8 @@ class RayBackend(PollingBackend):
                 r.state = TrialState.DONE
                 self._unlock(r)
                 self._changed.append(r)
-            elif code == EXIT_STOPPED:
+            elif code == EXIT_STOPPED or (self._interrupted is not None
+                                          and code == -self._interrupted):
                 r.state, r.error = TrialState.STOPPED, stopped_note(code)
                 self._unlock(r)
                 self._changed.append(r)

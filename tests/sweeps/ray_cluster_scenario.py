@@ -13,7 +13,11 @@ Steps (each recorded in WORK_DIR/scenario.json for the test to check):
    the driver; one trial per node); once the trial running on the worker node has a
    checkpoint at home, the worker node is killed (``remove_node``, not graceful) and a fresh
    node added;
-4. wait for the sweep, list processes still running from the scratch dirs, stop the cluster.
+4. wait for the sweep, list processes still running from the scratch dirs;
+5. a partitioned node: a 1-trial sweep whose trial's Ray worker and raylet are SIGSTOPped once
+   a checkpoint is home (nothing reaches the node while the run's process there goes on): the
+   driver retries it on the other node after a 4-s sync timeout while the first attempt still
+   runs; then stop the cluster.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import signal
 import subprocess
 import sys
 import time
@@ -47,6 +52,86 @@ def _manifest(sweep: Path) -> dict | None:
         return json.loads((sweep / "sweep.json").read_text())
     except (OSError, ValueError):
         return None
+
+
+def _trial_pids(scratch: Path) -> dict[int, int]:
+    """{pid: parent pid} of the live taskrl trial processes under ``scratch``."""
+    out = {}
+    for line in _processes(str(scratch)):
+        pid = int(line.split(":")[0])
+        if "taskrl.cli" not in line:
+            continue
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            continue
+        if stat.rsplit(")", 1)[1].split()[0] in ("Z", "X"):
+            continue
+        out[pid] = int(stat.rsplit(")", 1)[1].split()[1])
+    return out
+
+
+STALL_STEPS = 12000
+"""The stalled trial's budget: long enough that its first attempt still runs when the retry
+starts (the stall is noticed after the sync timeout, the retry takes seconds to start)."""
+
+
+def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> dict:
+    """5. A partitioned node: once the trial has a checkpoint at home, its Ray worker and that
+    node's raylet are SIGSTOPped, so nothing reaches the node while the run's process there goes
+    on. The driver gives up on the attempt after TASKRL_RAY_SYNC_TIMEOUT seconds and retries it
+    on the other node while the first attempt still runs; record both processes' lifetimes,
+    and an uninterrupted local run of the same trial to compare with."""
+    args = [a for a in trial_args if not a.startswith("total_steps=")]
+    args.append(f"total_steps={STALL_STEPS}")
+    ref = subprocess.run([sys.executable, "-m", "taskrl.cli", "train", "quickstart", "seed=0",
+                          *args, "--run-dir", str(work / "stall_reference"), "--no-progress"],
+                         capture_output=True, text=True, timeout=300, check=False)
+    sweep = work / "sweep_stall"
+    env = {**os.environ, "TASKRL_RAY_SYNC_TIMEOUT": "4"}
+    log = open(work / "stall.out", "w")  # noqa: SIM115 - closed below
+    sweep_cli = [a for a in cli if not a.startswith("total_steps=")]
+    at = sweep_cli.index("--backend")  # overrides before the options
+    sweep_cli[at:at] = [f"total_steps={STALL_STEPS}"]
+    proc = subprocess.Popen([*sweep_cli, "--seeds", "1", "--out", str(sweep)], env=env,
+                            stdout=log, stderr=subprocess.STDOUT)
+    res: dict = {"reference_returncode": ref.returncode, "stopped": [], "overlap_s": 0.0,
+                 "first_alive_at_retry": None}
+    deadline = time.time() + 400
+    first = None
+    seen: set[int] = set()
+    while proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+        pids = _trial_pids(scratch)
+        seen |= set(pids)
+        if first is None:
+            if list((sweep / "seed0" / "checkpoints").glob("ckpt_*.npz")) and len(pids) == 1:
+                first, worker = next(iter(pids.items()))
+                raylet = int(Path(f"/proc/{worker}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                for pid in (raylet, worker):
+                    os.kill(pid, signal.SIGSTOP)
+                res.update(stopped=[raylet, worker], first_attempt_pid=first)
+            continue
+        others = set(pids) - {first}
+        if others and res["first_alive_at_retry"] is None:  # the retry's process is up
+            res["first_alive_at_retry"] = first in pids
+        if others and first in pids:
+            res["overlap_s"] += 0.2
+    try:
+        proc.wait(timeout=max(10.0, deadline - time.time()))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    log.close()
+    for pid in reversed(res["stopped"]):  # the node comes back, finds itself dead, and exits
+        for sig in (signal.SIGCONT, signal.SIGKILL):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                break
+    res.update(returncode=proc.returncode, output=(work / "stall.out").read_text()[-6000:],
+               trial_processes_seen=len(seen))
+    return res
 
 
 def main() -> None:
@@ -122,6 +207,9 @@ def main() -> None:
                         "output": (work / "sweep.out").read_text()[-6000:]}
         time.sleep(2.0)  # a killed trial's process gets its SIGKILL from its dead parent
         out["leftover_processes"] = _processes(str(scratch))
+        out["stall"] = _stall(work, cli, scratch, trial_args)
+        time.sleep(2.0)
+        out["leftover_after_stall"] = _processes(str(scratch))
     finally:
         address = cluster.address
         cluster.shutdown()

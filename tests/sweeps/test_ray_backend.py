@@ -174,3 +174,49 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
         assert [p.name for p in sorted((run / "checkpoints").glob("*.npz"))] == [
             "ckpt_0000001900.npz", "ckpt_0000002000.npz"]
         assert comparable(run) == comparable(references / f"seed{s}"), f"seed{s}"
+
+    # 5: a partitioned node whose run's process goes on: the retry starts while the first
+    # attempt still runs, and only the retry's files come home (one writer of the run dir)
+    stall = out["stall"]
+    assert stall["reference_returncode"] == 0
+    assert stall["stopped"], stall["output"][-3000:]
+    assert stall["returncode"] == 0, stall["output"][-3000:]
+    assert stall["first_alive_at_retry"] is True and stall["overlap_s"] > 0, stall
+    assert out["leftover_after_stall"] == []
+    run = work / "sweep_stall" / "seed0"
+    manifest = json.loads((work / "sweep_stall" / "sweep.json").read_text())
+    assert manifest["trials"][0]["state"] == "done" and manifest["trials"][0]["attempts"] == 2
+    log = (work / "sweep_stall" / "seed0.log").read_text()
+    assert "no answer for" in log and "sync_timeout 4 s" in log
+    assert comparable(run) == comparable(work / "stall_reference")
+
+@pytest.mark.slow
+def test_a_stop_signal_reaches_a_ray_trial_and_its_checkpoint_comes_home(
+        tmp_path: Path, local_ray: Path, references: Path) -> None:
+    """`interrupt(SIGTERM)` once the trial has started training: its process (on the Ray
+    worker) checkpoints at its loop's end and exits 75; the checkpoint comes home with the last
+    sync; resumed through Ray, the trial ends with the uninterrupted run's metrics."""
+    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
+                  log=tmp_path / "seed0.log", name="seed0")
+    backend = RayBackend(jobs=1, poll_interval=0.3)
+    interrupted = False
+    with backend:
+        backend.submit([trial])
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            if backend.poll().finished:
+                break
+            if not interrupted and (tmp_path / "seed0" / "metrics.jsonl").exists():
+                backend.interrupt(signal.SIGTERM)
+                interrupted = True
+            time.sleep(0.2)
+        result = backend.results()[0]
+    assert interrupted
+    assert result.state is TrialState.STOPPED and result.returncode == 75, result.error
+    log = trial.log.read_text()
+    step = int(re.search(r"stopped by SIGTERM at env step (\d+)", log).group(1))
+    assert (tmp_path / "seed0" / "checkpoints" / f"ckpt_{step:010d}.npz").is_file()
+    again = Trial(tmp_path / "seed0", resume=True, log=tmp_path / "seed0.log", name="seed0")
+    (done,) = run_trials(RayBackend(jobs=1, poll_interval=0.3), [again], echo=None)
+    assert done.state is TrialState.DONE, done.error
+    assert comparable(tmp_path / "seed0") == comparable(references / "seed0")
