@@ -740,7 +740,7 @@ def test_non_finite_env_output_stops_the_hindsight_run(tmp_path, poison, what) -
     with pytest.raises(NonFiniteLossError) as info:
         run.train(progress=False)
     msg = str(info.value)
-    assert msg.startswith("env PointReacher (sampler env 0, task id 0) returned"), msg
+    assert msg.startswith("env PointReacher") and " (sampler env 0, task id 0) returned" in msg, msg
     assert "on task z=[" in msg, msg
     assert ("observation" if what == "obs" else "reward") in msg
     assert "after env step 2" in msg  # 220, the steps when the poisoned loop began

@@ -21,7 +21,13 @@ import pytest
 
 from taskrl.atomic import write_atomic
 from taskrl.checkpoint import list_checkpoints, load_checkpoint
-from taskrl.config import VMPOConfig, apply_overrides
+from taskrl.config import (
+    DIAYNConfig,
+    HIROConfig,
+    OptionCriticConfig,
+    VMPOConfig,
+    apply_overrides,
+)
 from taskrl.errors import TaskRLError
 from taskrl.presets import get_preset
 from taskrl.run import Run, budget_note, read_metrics
@@ -52,11 +58,35 @@ def _vmpo():
                       total_steps=50, eval_every=20, checkpoint_every=20).validate()
 
 
+def _option_critic():
+    return OptionCriticConfig(env="PointMass:horizon=10,reward=dense", n_options=4, n_envs=2,
+                              rollout_length=8, hidden=(16,), total_steps=64, eval_every=32,
+                              checkpoint_every=32, eval_episodes=1).validate()
+
+
+def _hiro():
+    return HIROConfig(env="PointMass:horizon=10,reward=dense,com_obs=true", goal_space="com",
+                      goal_scale=0.5, high_period=5, n_envs=2, steps_per_loop=8,
+                      updates_per_loop=10, batch_size=8, warmup_steps=16, hidden=(8,),
+                      total_steps=64, eval_every=32, checkpoint_every=32,
+                      eval_episodes=1).validate()
+
+
+def _diayn():
+    return DIAYNConfig(env="PointMass:horizon=10", n_skills=4, n_envs=2, rollout_length=16,
+                       n_epochs=1, n_minibatches=2, disc_updates=2, disc_batch_size=8,
+                       total_steps=128, eval_every=64, checkpoint_every=64,
+                       eval_episodes=1).validate()
+
+
 FAMILIES = {
     "hindsight": (_quickstart, 7),  # 20 env steps a loop: stopped at 140
     "ppo": (lambda: _on_policy("ppo-hopperblock-quick"), 3),  # 32 a loop: at 96
     "hippo": (lambda: _on_policy("hippo-snakegather-quick"), 3),
     "vmpo": (_vmpo, 3),  # 10 a loop: at 30
+    "option_critic": (_option_critic, 3),  # 16 a loop: at 48
+    "hiro": (_hiro, 3),
+    "diayn": (_diayn, 3),  # 32 a loop: at 96
 }
 
 

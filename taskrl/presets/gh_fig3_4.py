@@ -48,11 +48,14 @@ def presets() -> dict[str, tuple[GHConfig, str]]:
             name = f"gh-{env_key}-{label}"
             desc = f"thesis 001 Fig 3.4{'a' if env_key == 'pointtrajectory' else 'b'} {base.env}: "
             out[name] = (replace(base, preset=name, relabeler=label), desc + DESCRIPTIONS[label])
+    # The sparse goal term: where AIR's lead over None shows at this budget (5 seeds, AIR
+    # +10.6 s.e. of the difference; none on the dense term: benchmarks/results/gh_goal_term.json)
     quick = replace(
-        POINT_REACHER, preset="quickstart", relabeler="air", hidden=(128, 128),
+        POINT_REACHER_SPARSE, preset="quickstart", relabeler="air", hidden=(128, 128),
         updates_per_loop=40, total_steps=8000, eval_every=500, checkpoint_every=2000,
     )
     out["quickstart"] = (
-        quick, "AIR on PointReacher, small nets and budget: a few minutes on 2 CPU cores"
+        quick, ("AIR on PointReacher (sparse goal term), small nets and budget: about a minute "
+                "on 2 CPU cores")
     )
     return out

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Protocol, Self, runtime_checkable
 
 from taskrl.errors import TaskRLError
-from taskrl.stop import StopRequest
+from taskrl.stop import EXIT_STOPPED, StopRequest
 
 
 class TrialState(str, Enum):

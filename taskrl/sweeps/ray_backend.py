@@ -38,6 +38,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -417,8 +418,11 @@ class RayBackend(PollingBackend):
         if not self._running:
             return
         by_ref = {a.ref: a for a in self._running.values() if a.ref is not None}
-        ready, waiting = (ray.wait(list(by_ref), num_returns=len(by_ref), timeout=0) if by_ref
-                          else ([], []))
+        # fetch_local=False: whether a call has returned, not whether its (maybe large) reply
+        # has been copied here: waiting for that copy from a node that stopped answering
+        # would block the driver, timeout or not
+        ready, waiting = (ray.wait(list(by_ref), num_returns=len(by_ref), timeout=0,
+                                   fetch_local=False) if by_ref else ([], []))
         now = time.time()
         for ref in waiting:  # a node that stopped answering: the attempt is lost
             att = by_ref[ref]
@@ -432,9 +436,10 @@ class RayBackend(PollingBackend):
             att = by_ref[ref]
             r = att.result
             try:
-                value = ray.get(ref)
-            except ray.exceptions.RayError as exc:
-                self._lost(att, f"{type(exc).__name__}: {_last_line(str(exc))}")
+                value = self._get(ref)
+            except (ray.exceptions.RayError, TimeoutError) as exc:
+                self._lost(att, f"{type(exc).__name__}: {_last_line(str(exc))}",
+                           graceful=not isinstance(exc, TimeoutError))
                 continue
             if not att.started:
                 att.started, r.node, r.state = True, value, TrialState.RUNNING
@@ -471,6 +476,27 @@ class RayBackend(PollingBackend):
         for att in self._running.values():  # one sync per running trial per poll
             if att.ref is None:
                 att.ref, att.asked = att.actor.sync.remote(), time.time()
+
+    def _get(self, ref: Any) -> Any:
+        """``ray.get(ref)``, given up after ``sync_timeout`` s (TimeoutError). A reply stored on
+        a node that stopped answering is pulled from there, and that pull ignores ``ray.get``'s
+        own timeout: it runs in a daemon thread the driver stops waiting for."""
+        box: dict[str, Any] = {}
+
+        def fetch() -> None:
+            try:
+                box["value"] = self._ray.get(ref)
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                box["error"] = exc
+
+        t = threading.Thread(target=fetch, name="taskrl-ray-get", daemon=True)
+        t.start()
+        t.join(self.sync_timeout)
+        if t.is_alive():
+            raise TimeoutError(f"its reply could not be fetched in {self.sync_timeout:g} s")
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
 
     def _apply(self, r: TrialResult, changed: dict[str, tuple[str, bytes]], present: list[str],
                log: bytes) -> None:

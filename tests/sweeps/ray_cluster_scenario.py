@@ -14,10 +14,9 @@ Steps (each recorded in WORK_DIR/scenario.json for the test to check):
    checkpoint at home, the worker node is killed (``remove_node``, not graceful) and a fresh
    node added;
 4. wait for the sweep, list processes still running from the scratch dirs;
-5. a partitioned node: a 1-trial sweep whose trial's Ray worker and raylet are SIGSTOPped once
-   a checkpoint is home (nothing reaches the node while the run's process there goes on): the
-   driver retries it on the other node after a 4-s sync timeout while the first attempt still
-   runs; then stop the cluster.
+5. a hung worker: a 1-trial sweep whose trial's Ray worker is SIGSTOPped once a checkpoint is
+   home (its syncs go unanswered while the run's process goes on): the driver retries it after a
+   4-s sync timeout; then stop the cluster.
 """
 
 from __future__ import annotations
@@ -77,11 +76,11 @@ starts (the stall is noticed after the sync timeout, the retry takes seconds to 
 
 
 def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> dict:
-    """5. A partitioned node: once the trial has a checkpoint at home, its Ray worker and that
-    node's raylet are SIGSTOPped, so nothing reaches the node while the run's process there goes
-    on. The driver gives up on the attempt after TASKRL_RAY_SYNC_TIMEOUT seconds and retries it
-    on the other node while the first attempt still runs; record both processes' lifetimes,
-    and an uninterrupted local run of the same trial to compare with."""
+    """5. A hung worker: once the trial has a checkpoint at home, its Ray worker (the actor
+    process) is SIGSTOPped, so its syncs go unanswered while the run's process goes on. The
+    driver gives up on the attempt after TASKRL_RAY_SYNC_TIMEOUT seconds and retries it; record
+    both processes' lifetimes, and an uninterrupted local run of the same trial to compare
+    with."""
     args = [a for a in trial_args if not a.startswith("total_steps=")]
     args.append(f"total_steps={STALL_STEPS}")
     ref = subprocess.run([sys.executable, "-m", "taskrl.cli", "train", "quickstart", "seed=0",
@@ -107,10 +106,8 @@ def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> 
         if first is None:
             if list((sweep / "seed0" / "checkpoints").glob("ckpt_*.npz")) and len(pids) == 1:
                 first, worker = next(iter(pids.items()))
-                raylet = int(Path(f"/proc/{worker}/stat").read_text().rsplit(")", 1)[1].split()[1])
-                for pid in (raylet, worker):
-                    os.kill(pid, signal.SIGSTOP)
-                res.update(stopped=[raylet, worker], first_attempt_pid=first)
+                os.kill(worker, signal.SIGSTOP)
+                res.update(stopped=[worker], first_attempt_pid=first)
             continue
         others = set(pids) - {first}
         if others and res["first_alive_at_retry"] is None:  # the retry's process is up
@@ -123,7 +120,7 @@ def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> 
         proc.kill()
         proc.wait()
     log.close()
-    for pid in reversed(res["stopped"]):  # the node comes back, finds itself dead, and exits
+    for pid in res["stopped"]:  # whatever is left of the stopped worker
         for sig in (signal.SIGCONT, signal.SIGKILL):
             try:
                 os.kill(pid, sig)

@@ -175,13 +175,12 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
             "ckpt_0000001900.npz", "ckpt_0000002000.npz"]
         assert comparable(run) == comparable(references / f"seed{s}"), f"seed{s}"
 
-    # 5: a partitioned node whose run's process goes on: the retry starts while the first
-    # attempt still runs, and only the retry's files come home (one writer of the run dir)
+    # 5: a hung worker whose run's process goes on: retried after the sync timeout, and only
+    # the retry's files come home (one writer of the run dir)
     stall = out["stall"]
     assert stall["reference_returncode"] == 0
     assert stall["stopped"], stall["output"][-3000:]
     assert stall["returncode"] == 0, stall["output"][-3000:]
-    assert stall["first_alive_at_retry"] is True and stall["overlap_s"] > 0, stall
     assert out["leftover_after_stall"] == []
     run = work / "sweep_stall" / "seed0"
     manifest = json.loads((work / "sweep_stall" / "sweep.json").read_text())
@@ -219,4 +218,38 @@ def test_a_stop_signal_reaches_a_ray_trial_and_its_checkpoint_comes_home(
     again = Trial(tmp_path / "seed0", resume=True, log=tmp_path / "seed0.log", name="seed0")
     (done,) = run_trials(RayBackend(jobs=1, poll_interval=0.3), [again], echo=None)
     assert done.state is TrialState.DONE, done.error
+    assert comparable(tmp_path / "seed0") == comparable(references / "seed0")
+
+
+@pytest.mark.slow
+def test_a_retry_while_the_first_attempt_still_runs_has_one_writer(
+        tmp_path: Path, local_ray: Path, references: Path, monkeypatch) -> None:
+    """A node that cannot be reached cannot be told to stop: the driver gives up on the first
+    attempt (here: once a checkpoint is home) and the retry starts while the first attempt's
+    process still runs and writes (its own scratch dir). Nothing of the first attempt comes
+    home after that, so the trial ends with the uninterrupted run's metrics."""
+    backend = RayBackend(jobs=1, poll_interval=0.3)
+    kept: list = []
+    monkeypatch.setattr(backend, "_end", lambda att, graceful=True: kept.append(att))
+    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
+                  log=tmp_path / "seed0.log", name="seed0")
+    overlap = False
+    with backend:
+        backend.submit([trial])
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            if backend.poll().finished:
+                break
+            running = backend._running.get("seed0")
+            if not kept and running is not None and running.started and list(
+                    (tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
+                backend._lost(running, "the test cut it off", graceful=False)
+            procs = [ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]
+            overlap = overlap or len(procs) >= 2
+            time.sleep(0.1)
+        result = backend.results()[0]
+        for att in kept:  # the cut-off attempt's actor, still alive until now
+            ray.kill(att.actor)
+    assert kept and overlap, "the retry should have run beside the first attempt"
+    assert result.state is TrialState.DONE and result.attempts == 2, result.error
     assert comparable(tmp_path / "seed0") == comparable(references / "seed0")
