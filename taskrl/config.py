@@ -554,7 +554,7 @@ FIELD_RANGES: dict[str, Range] = {
     "learner_microbatches": POSITIVE,
     "eta_init": POSITIVE, "alpha_mu_init": POSITIVE, "alpha_sigma_init": POSITIVE,
     "eps_eta": POSITIVE, "eps_alpha_mu": POSITIVE, "eps_alpha_sigma": POSITIVE,
-    "top_fraction": UNIT_OPEN_LOW, "replay_ratio": POSITIVE, "popart_beta": UNIT_OPEN_LOW,
+    "top_fraction": UNIT_OPEN_LOW, "replay_ratio": Range(1), "popart_beta": UNIT_OPEN_LOW,
     "d_model": POSITIVE, "core_layers": POSITIVE, "num_heads": POSITIVE,
     "memory_len": POSITIVE,
     # PPOConfig, PPO

@@ -240,3 +240,56 @@ def test_hyperparams_defaults():
     assert hp.replay_ratio == 1.0 and hp.popart_beta == 1e-4 and hp.popart
     with pytest.raises(dataclasses.FrozenInstanceError):
         hp.lr = 1.0  # type: ignore[misc]
+
+
+def test_per_dimension_kl_constraints_by_hand():
+    """``per_dim_kl``: one Lagrange constraint per action dimension (acme's per_dim_constraining):
+    L = Σ_i [α_i (ε − KL_i) + sg(α_i) KL_i] with KL_i the batch mean of dimension i's term, so
+    ∂L/∂α_i = ε − KL_i; the summed KL of the one-constraint form is the sum of the KL_i."""
+    from taskrl.agents.vmpo.losses import (
+        kl_cov,
+        kl_cov_per_dim,
+        kl_mean,
+        kl_mean_per_dim,
+        lagrange_loss,
+    )
+
+    mean_old = jnp.zeros((1, 2, 2))
+    std_old = jnp.ones((1, 2, 2))
+    mean = jnp.array([[[1.0, 0.0], [0.0, 2.0]]])  # dim 0: ½ (1 + 0)/2; dim 1: ½ (0 + 4)/2
+    std = jnp.array([[[1.0, 2.0], [1.0, 2.0]]])
+    km = kl_mean_per_dim(mean_old, std_old, mean)
+    np.testing.assert_allclose(jnp.mean(km, axis=(0, 1)), [0.25, 1.0])
+    np.testing.assert_allclose(jnp.sum(km, -1), kl_mean(mean_old, std_old, mean))
+    kc = kl_cov_per_dim(std_old, std)  # dim 1: ½ (1/4 − 1 + log 4)
+    np.testing.assert_allclose(kc[0, 0], [0.0, 0.5 * (0.25 - 1 + np.log(4.0))], rtol=1e-6)
+    np.testing.assert_allclose(jnp.sum(kc, -1), kl_cov(std_old, std), rtol=1e-6)
+    alpha = jnp.array([2.0, 3.0])
+    eps = 0.1
+    loss = lagrange_loss(alpha, km, eps)
+    np.testing.assert_allclose(loss, 2.0 * 0.1 + 3.0 * 0.1, rtol=1e-6)  # α(ε − KL) + α KL
+    grad = jax.grad(lambda a: lagrange_loss(a, km, eps))(alpha)
+    np.testing.assert_allclose(grad, [eps - 0.25, eps - 1.0], rtol=1e-6)
+    mask = jnp.array([[1.0, 0.0]])  # only the first step: KL = (0.5, 0)
+    np.testing.assert_allclose(jax.grad(lambda a: lagrange_loss(a, km, eps, mask))(alpha),
+                               [eps - 0.5, eps - 0.0], rtol=1e-6)
+
+
+def test_per_dim_agent_has_a_multiplier_per_action_dimension():
+    from taskrl.agents.vmpo.losses import positive
+    from taskrl.config import VMPOConfig
+    from taskrl.trainers.vmpo import VMPOTrainer
+
+    cfg = VMPOConfig(env="Ant-v5", core="mlp", d_model=16, n_envs=2, segment_length=5,
+                     batch_size=2, t_target=5, per_dim_kl=True, alpha_sigma_init=100.0,
+                     gae_lambda=0.95, total_steps=40, eval_episodes=1).validate()
+    tr = VMPOTrainer(cfg)
+    try:
+        mult = tr.agent.state.multipliers
+        assert mult.alpha_mu.shape == (8,) and mult.alpha_sigma.shape == (8,)
+        np.testing.assert_allclose(positive(mult.alpha_sigma), 100.0, rtol=1e-5)
+        for _ in range(3):
+            metrics = tr.train_loop()
+        assert all(np.isfinite(v) for v in metrics.values())
+    finally:
+        tr.close()

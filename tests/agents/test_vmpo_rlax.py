@@ -31,6 +31,7 @@ distrax = pytest.importorskip("distrax")
 
 from taskrl.agents.vmpo.losses import (
     VMPOMultipliers,
+    gae_returns,
     gaussian_log_prob,
     kl_cov,
     kl_mean,
@@ -151,6 +152,25 @@ def test_nstep_returns_equal_rlax_discounted_returns():
     ours_g = nstep_returns(rewards, dones, boot, 0.97)
     theirs_g = jax.vmap(rlax.discounted_returns)(rewards, 0.97 * (1.0 - dones), boot)
     np.testing.assert_allclose(ours_g, theirs_g, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.5, 0.95, 1.0])
+def test_gae_returns_equal_rlax_truncated_gae(lam):
+    """``gae_lambda``: G^λ − V equals ``rlax.truncated_generalized_advantage_estimation`` on each
+    segment (values V(s_0..s_T), discounts γ (1 − done)); λ = 1 is the n-step return."""
+    rng = np.random.default_rng(6)
+    rewards = jnp.asarray(rng.normal(size=(B, T)), jnp.float32)
+    dones = jnp.asarray(rng.random((B, T)) < 0.2, jnp.float32)
+    values = jnp.asarray(rng.normal(size=(B, T)), jnp.float32)
+    boot = jnp.asarray(rng.normal(size=B) * 5.0, jnp.float32)
+    ours = gae_returns(rewards, dones, values, boot, 0.97, lam) - values
+    theirs = jax.vmap(rlax.truncated_generalized_advantage_estimation, in_axes=(0, 0, None, 0))(
+        rewards, 0.97 * (1.0 - dones), lam, jnp.concatenate([values, boot[:, None]], axis=1))
+    np.testing.assert_allclose(ours, theirs, rtol=1e-5, atol=1e-5)
+    if lam == 1.0:
+        np.testing.assert_allclose(gae_returns(rewards, dones, values, boot, 0.97, 1.0),
+                                   nstep_returns(rewards, dones, boot, 0.97), rtol=1e-5,
+                                   atol=1e-5)
 
 
 def test_popart_update_equals_rlax():

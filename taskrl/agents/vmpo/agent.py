@@ -2,7 +2,8 @@
 Lagrange multipliers, PopArt statistics and one Adam optimiser, updated by one jitted step.
 
 The learner step (Algorithm 2, lines 7-9) on a batch of segments:
-1. n-step returns G (Eq. 2.13) bootstrapped from the online value at the segment's last state;
+1. n-step returns G (Eq. 2.13) bootstrapped from the online value at the segment's last state
+   (or GAE(λ) targets, ``gae_lambda``);
 2. PopArt statistics update on G and the output-preserving head rescaling (Eq. 2.22-2.23);
 3. the loss of Eq. 2.4 on normalised values/targets, with advantages (G − V)/σ_task so that
    the temperature sees one scale for every task; KL terms against π_old (thesis 003 Eq. 2.9-2.11);
@@ -30,6 +31,7 @@ from taskrl.agents.state import (
 from taskrl.agents.vmpo.hyperparams import VMPOHyperparams
 from taskrl.agents.vmpo.losses import (
     VMPOMultipliers,
+    gae_returns,
     init_multipliers,
     nstep_returns,
     vmpo_loss,
@@ -94,7 +96,8 @@ class VMPOAgent:
         state0 = self.initial_core_state(1)
         params = self.net.init(key, obs, state0, jnp.zeros((1, 2), bool))
         s = self.settings
-        mult = init_multipliers(s.eta_init, s.alpha_mu_init, s.alpha_sigma_init)
+        mult = init_multipliers(s.eta_init, s.alpha_mu_init, s.alpha_sigma_init,
+                                dims=self.act_dim if s.per_dim_kl else None)
         return VMPOState(
             params=params, target_params=params, multipliers=mult,
             popart=init_popart(self.net.num_tasks),
@@ -178,14 +181,19 @@ class VMPOAgent:
         def heads(p: Any, h: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
             return self.net.apply(p, h, method=VMPONetwork.heads)
 
-        # 1. n-step returns from the online value at the last state (thesis 003 Eq. 2.13).
+        # 1. n-step returns from the online value at the last state (thesis 003 Eq. 2.13), or
+        # GAE(λ) targets over the segment (``gae_lambda``).
         if k == 1:
             _, _, v_norm, _ = self.net.apply(state.params, obs, core_state, resets)
         else:  # the core's features in micro-batches, kept for the loss below
             h = sg(chunked_apply(features, state.params, inputs, axes, k))
             v_norm = heads(state.params, h)[2]
         values = unnormalize(state.popart, select_task(v_norm, task_ids), task_ids)
-        returns = nstep_returns(rewards, dones, sg(values[:, n]), s.gamma)
+        if s.gae_lambda is None:
+            returns = nstep_returns(rewards, dones, sg(values[:, n]), s.gamma)
+        else:
+            returns = gae_returns(rewards, dones, sg(values[:, :n]), sg(values[:, n]), s.gamma,
+                                  s.gae_lambda)
 
         # 2. PopArt (thesis 003 Eq. 2.22-2.23): statistics, then the head keeps its unnormalised outputs.
         inner = state.params["params"]
@@ -208,7 +216,7 @@ class VMPOAgent:
             return vmpo_loss(
                 mult, mean[:, :n], std[:, :n], mean_old, std_old, actions, vn, target_norm,
                 eps_eta=s.eps_eta, eps_alpha_mu=s.eps_alpha_mu, eps_alpha_sigma=s.eps_alpha_sigma,
-                top_fraction=s.top_fraction, adv=adv,
+                top_fraction=s.top_fraction, adv=adv, per_dim=s.per_dim_kl,
             )
 
         if k == 1:

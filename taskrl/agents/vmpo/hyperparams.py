@@ -51,6 +51,16 @@ class VMPOHyperparams:
     """Covariance-KL bound ε_αΣ of thesis 003 Eq. 2.11 (appendix B)."""
     top_fraction: float = 0.5
     """Share of the batch with the highest advantages kept by the E-step, D̃ of thesis 003 Eq. 2.6-2.8."""
+    gae_lambda: float | None = None
+    """``None``: targets and advantages from the n-step returns of thesis 003 Eq. 2.13 (the
+    thesis' setting; the horizon shrinks from n steps to 1 along each segment). A number λ in
+    [0, 1]: GAE(λ) (Schulman et al. 2016) within each segment, bootstrapped at its end, targets
+    G^λ = A^GAE + V, as Stoix's V-MPO does (λ = 0.95); λ = 1 gives the n-step returns."""
+    per_dim_kl: bool = False
+    """Constrain the mean and covariance KLs per action dimension, each dimension with its own
+    multipliers α_μ,i and α_Σ,i and the bound ε_αμ / ε_αΣ per dimension (acme's MPO
+    ``per_dim_constraining``); False: one KL summed over dimensions per bound (thesis 003
+    Eq. 2.9-2.11)."""
     replay_ratio: float = 1.0
     """Segments sampled per segment added to the FIFO replay, thesis 003 Algorithm 2; 1.0 is plain
     V-MPO (thesis 003 Algorithm 1); §5.1 chose 4 for all later experiments (the Meta-World presets)."""

@@ -53,12 +53,14 @@ def inverse_positive(value: float | jax.Array) -> jax.Array:
 
 
 def init_multipliers(
-    eta: float = 1.0, alpha_mu: float = 1.0, alpha_sigma: float = 1.0
+    eta: float = 1.0, alpha_mu: float = 1.0, alpha_sigma: float = 1.0, dims: int | None = None
 ) -> VMPOMultipliers:
-    """Raw parameters whose multipliers start at η₀, α_μ0, α_Σ0 (thesis: all 1.0)."""
+    """Raw parameters whose multipliers start at η₀, α_μ0, α_Σ0 (thesis: all 1.0); ``dims``:
+    one α_μ and one α_Σ per action dimension (``per_dim_kl``), else scalars."""
+    shape = () if dims is None else (dims,)
     return VMPOMultipliers(
-        eta=inverse_positive(eta), alpha_mu=inverse_positive(alpha_mu),
-        alpha_sigma=inverse_positive(alpha_sigma),
+        eta=inverse_positive(eta), alpha_mu=jnp.full(shape, inverse_positive(alpha_mu)),
+        alpha_sigma=jnp.full(shape, inverse_positive(alpha_sigma)),
     )
 
 
@@ -93,6 +95,30 @@ def nstep_returns(
         step, bootstrap_value.astype(rewards.dtype), (rewards.T, disc.T), reverse=True
     )
     return sg(g.T)
+
+
+def gae_returns(
+    rewards: jax.Array, dones: jax.Array, values: jax.Array, bootstrap_value: jax.Array,
+    gamma: float, lam: float
+) -> jax.Array:
+    """λ-returns G^λ_t = A_t + V(s_t), A the truncated GAE(λ) of Schulman et al. (2016) over
+    each segment: δ_t = r_t + γ (1 − done_t) V(s_{t+1}) − V(s_t),
+    A_t = δ_t + γ λ (1 − done_t) A_{t+1}, with V(s_T) = ``bootstrap_value`` after the last
+    step. ``rewards, dones, values: (B, T)``, ``bootstrap_value: (B,)``; returns ``(B, T)``
+    without gradient. λ = 1 gives :func:`nstep_returns`; λ = 0 one-step TD targets.
+    """
+    disc = gamma * (1.0 - dones.astype(rewards.dtype))
+    v_next = jnp.concatenate([values[:, 1:], bootstrap_value[:, None]], axis=1)
+    delta = rewards + disc * v_next - values
+
+    def step(carry: jax.Array, x: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
+        d, k = x
+        a = d + lam * k * carry
+        return a, a
+
+    _, adv = jax.lax.scan(step, jnp.zeros_like(bootstrap_value, rewards.dtype),
+                          (delta.T, disc.T), reverse=True)
+    return sg(adv.T + values)
 
 
 def advantages(returns: jax.Array, values: jax.Array) -> jax.Array:
@@ -167,6 +193,17 @@ def kl_cov(std_old: jax.Array, std: jax.Array) -> jax.Array:
     return 0.5 * jnp.sum(ratio - 1.0 - jnp.log(ratio), axis=-1)
 
 
+def kl_mean_per_dim(mean_old: jax.Array, std_old: jax.Array, mean: jax.Array) -> jax.Array:
+    """The terms of :func:`kl_mean` per action dimension, ``(..., d) → (..., d)``."""
+    return 0.5 * (mean - mean_old) ** 2 / std_old**2
+
+
+def kl_cov_per_dim(std_old: jax.Array, std: jax.Array) -> jax.Array:
+    """The terms of :func:`kl_cov` per action dimension, ``(..., d) → (..., d)``."""
+    ratio = (std_old / std) ** 2
+    return 0.5 * (ratio - 1.0 - jnp.log(ratio))
+
+
 def gaussian_kl(
     mean_old: jax.Array, std_old: jax.Array, mean: jax.Array, std: jax.Array
 ) -> jax.Array:
@@ -191,8 +228,13 @@ def lagrange_loss(
     """L_α = (1/|D|) Σ_D [α (ε − sg[KL]) + sg[α] KL] (thesis 003 Eq. 2.11). ``kl, mask: (B, T)``.
 
     ∂/∂α = ε − mean KL, so descent raises α while the KL exceeds ε and lowers it otherwise;
-    the policy sees the penalty sg[α] KL.
+    the policy sees the penalty sg[α] KL. Per action dimension (``kl: (B, T, d)``, ``alpha:
+    (d,)``): one such constraint per dimension, summed, Σ_i [α_i (ε − sg[KL_i]) + sg[α_i] KL_i].
     """
+    if kl.ndim == 3:
+        m = jnp.ones(kl.shape[:2], kl.dtype) if mask is None else mask.astype(kl.dtype)
+        kl_avg = jnp.sum(kl * m[..., None], axis=(0, 1)) / jnp.maximum(jnp.sum(m), 1.0)  # (d,)
+        return jnp.sum(alpha * (eps - sg(kl_avg)) + sg(alpha) * kl_avg)
     kl_avg = _masked_mean(kl, mask)
     return alpha * (eps - sg(kl_avg)) + sg(alpha) * kl_avg
 
@@ -209,7 +251,7 @@ def vmpo_loss(
     std_old: jax.Array, actions: jax.Array, values: jax.Array, returns: jax.Array,
     mask: jax.Array | None = None, *, eps_eta: float = EPS_ETA,
     eps_alpha_mu: float = EPS_ALPHA_MU, eps_alpha_sigma: float = EPS_ALPHA_SIGMA,
-    top_fraction: float = 0.5, adv: jax.Array | None = None,
+    top_fraction: float = 0.5, adv: jax.Array | None = None, per_dim: bool = False,
 ) -> tuple[jax.Array, dict[str, Any]]:
     """L = L_V + L_π + L_η + L^μ_αμ + L^Σ_αΣ (thesis 003 Eq. 2.4-2.5, 2.11).
 
@@ -217,8 +259,9 @@ def vmpo_loss(
     (gradient stopped here); all ``(B, T, d)``, std = standard deviation. ``actions: (B, T, d)``;
     ``values: (B, T)`` V_ϕ(s_t) (gradient flows), ``returns: (B, T)`` from
     :func:`nstep_returns`; ``mask: (B, T)``. ``adv`` overrides G − V (e.g. when values and
-    returns are PopArt-normalised but the advantages should not be). Returns
-    ``(loss, info)``.
+    returns are PopArt-normalised but the advantages should not be). ``per_dim``: the KL
+    constraints per action dimension (``multipliers.alpha_mu`` / ``alpha_sigma`` of shape
+    ``(d,)``; acme's ``per_dim_constraining``). Returns ``(loss, info)``.
     """
     mean_old, std_old = sg(mean_old), sg(std_old)
     eta = positive(multipliers.eta)
@@ -232,10 +275,16 @@ def vmpo_loss(
     logp = gaussian_log_prob(actions, mean, std)
     l_pi = policy_loss(psi, logp)
     l_eta = temperature_loss(eta, a, top, eps_eta)
-    kl_mu = kl_mean(mean_old, std_old, mean)
-    kl_sigma = kl_cov(std_old, std)
+    if per_dim:
+        kl_mu = kl_mean_per_dim(mean_old, std_old, mean)
+        kl_sigma = kl_cov_per_dim(std_old, std)
+    else:
+        kl_mu = kl_mean(mean_old, std_old, mean)
+        kl_sigma = kl_cov(std_old, std)
     l_alpha_mu = lagrange_loss(alpha_mu, kl_mu, eps_alpha_mu, mask)
     l_alpha_sigma = lagrange_loss(alpha_sigma, kl_sigma, eps_alpha_sigma, mask)
+    if per_dim:  # report per-dimension KLs as their mean over dimensions
+        kl_mu, kl_sigma = jnp.mean(kl_mu, axis=-1), jnp.mean(kl_sigma, axis=-1)
     l_v = value_loss(values, returns, mask)
 
     loss = l_v + l_pi + l_eta + l_alpha_mu + l_alpha_sigma

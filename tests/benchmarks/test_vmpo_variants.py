@@ -1,0 +1,41 @@
+"""``benchmarks/vmpo_variants.py``: variant parsing, and a tiny two-variant run end to end."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+
+import vmpo_variants as vv
+
+
+def test_parse_variant() -> None:
+    assert vv.parse_variant("rr16=replay_ratio=16") == ("rr16", ["replay_ratio=16"])
+    assert vv.parse_variant("g=gae_lambda=0.95,per_dim_kl=true") == (
+        "g", ["gae_lambda=0.95", "per_dim_kl=true"])
+    for bad in ("rr16", "control=replay_ratio=2", "x=", "x=replay_ratio"):
+        with pytest.raises(SystemExit, match="expected NAME=key=value"):
+            vv.parse_variant(bad)
+
+
+@pytest.mark.slow
+def test_tiny_run_end_to_end(tmp_path: Path) -> None:
+    argv = ["--preset", "vmpo-invertedpendulum", "--steps", "1280", "--eval-every", "640",
+            "--seeds", "2", "--jobs", "2", "--variant", "gae=gae_lambda=0.95,per_dim_kl=true",
+            "--root", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"),
+            "--name", "tiny"]
+    vv.main(argv)
+    res = json.loads((tmp_path / "out" / "tiny.json").read_text())
+    assert list(res["variants"]) == ["control", "gae"]
+    for v in res["variants"].values():
+        assert v["seeds"] == 2 and len(v["final_returns"]) == 2
+        assert v["kl_sigma_over_eps"] is not None and v["kl_sigma_over_eps"] >= 0
+        assert len(v["multipliers"]["alpha_sigma"]) == 3
+    assert res["variants"]["gae"]["overrides"] == ["gae_lambda=0.95", "per_dim_kl=true"]
+    cfg = (tmp_path / "runs" / "gae" / "seed1" / "config.yaml").read_text()
+    assert "gae_lambda: 0.95" in cfg and "per_dim_kl: true" in cfg
+    assert "KL_Σ / ε_Σ" in (tmp_path / "out" / "tiny.md").read_text()
