@@ -79,6 +79,9 @@ def _diayn():
                        eval_episodes=1).validate()
 
 
+SLOW_FAMILIES = {"hippo", "option_critic", "hiro", "diayn"}
+"""Their stop test compiles a trainer of its own (`-m 'not slow'` keeps hindsight, PPO, V-MPO)."""
+
 FAMILIES = {
     "hindsight": (_quickstart, 7),  # 20 env steps a loop: stopped at 140
     "ppo": (lambda: _on_policy("ppo-hopperblock-quick"), 3),  # 32 a loop: at 96
@@ -150,6 +153,7 @@ def test_one_process_cannot_open_a_run_twice(tmp_path: Path) -> None:
     Run.resume(tmp_path / "r").close()
 
 
+@pytest.mark.slow
 def test_two_cli_writers_of_one_run(tmp_path: Path) -> None:
     """`taskrl resume` and `taskrl train --run-dir` of a live run exit at once with one line;
     the live run's metrics stay one increasing series."""
@@ -184,7 +188,8 @@ def test_two_cli_writers_of_one_run(tmp_path: Path) -> None:
 
 
 # ---- graceful stop ----------------------------------------------------------------------
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family", [
+    pytest.param(f, marks=pytest.mark.slow) if f in SLOW_FAMILIES else f for f in sorted(FAMILIES)])
 def test_stop_signal_checkpoints_and_the_resumed_run_is_the_uninterrupted_one(
         tmp_path: Path, family: str) -> None:
     """SIGTERM (a real signal, to this process) in the middle of a run: the loop it arrived in
@@ -227,6 +232,7 @@ def test_stop_signal_checkpoints_and_the_resumed_run_is_the_uninterrupted_one(
     _same_last_checkpoint(tmp_path / "full", tmp_path / "stopped")
 
 
+@pytest.mark.slow
 def test_sigterm_from_outside_exits_75_with_the_resume_command(tmp_path: Path) -> None:
     run_dir = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, "-m", "taskrl.cli", "train", "quickstart", *TINY[1:],
@@ -340,6 +346,7 @@ def test_budget_note() -> None:
     assert budget_note(object(), 1000) is None
 
 
+@pytest.mark.slow
 def test_the_cli_says_what_a_schedule_trains(tmp_path: Path) -> None:
     cfg = _on_policy("ppo-hopperblock-quick")  # 32 env steps a loop
     p = subprocess.run([sys.executable, "-m", "taskrl.cli", "train", "ppo-hopperblock-quick",
