@@ -16,7 +16,10 @@ Steps (each recorded in WORK_DIR/scenario.json for the test to check):
 4. wait for the sweep, list processes still running from the scratch dirs;
 5. a hung worker: a 1-trial sweep whose trial's Ray worker is SIGSTOPped once a checkpoint is
    home (its syncs go unanswered while the run's process goes on): the driver retries it after a
-   4-s sync timeout; then stop the cluster.
+   4-s sync timeout;
+6. a driver in this process that gives up on a trial's first attempt but cannot stop it (a
+   partitioned node): the retry runs while the first attempt's process still runs; then stop
+   the cluster.
 """
 
 from __future__ import annotations
@@ -51,6 +54,16 @@ def _manifest(sweep: Path) -> dict | None:
         return json.loads((sweep / "sweep.json").read_text())
     except (OSError, ValueError):
         return None
+
+
+def _finish(proc: subprocess.Popen, deadline: float, log) -> None:
+    """Wait for a sweep driver until ``deadline`` (kill it then), and close its log."""
+    try:
+        proc.wait(timeout=max(10.0, deadline - time.time()))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    log.close()
 
 
 def _trial_pids(scratch: Path) -> dict[int, int]:
@@ -114,12 +127,7 @@ def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> 
             res["first_alive_at_retry"] = first in pids
         if others and first in pids:
             res["overlap_s"] += 0.2
-    try:
-        proc.wait(timeout=max(10.0, deadline - time.time()))
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    log.close()
+    _finish(proc, deadline, log)
     for pid in res["stopped"]:  # whatever is left of the stopped worker
         for sig in (signal.SIGCONT, signal.SIGKILL):
             try:
@@ -128,6 +136,41 @@ def _stall(work: Path, cli: list[str], scratch: Path, trial_args: list[str]) -> 
                 break
     res.update(returncode=proc.returncode, output=(work / "stall.out").read_text()[-6000:],
                trial_processes_seen=len(seen))
+    return res
+
+
+def _overlap(work: Path, scratch: Path, address: str, trial_args: list[str]) -> dict:
+    """6. A node that cannot be told to stop: a driver in this process gives up on the first
+    attempt once a checkpoint is home but leaves its actor alone (so its run's process keeps
+    running and writing its own scratch dir), as it would have to for a partitioned node; the
+    retry then runs beside it. Records whether both ran at once; the test compares the run dir
+    with an uninterrupted run."""
+    import ray
+
+    from taskrl.sweeps import RayBackend, Trial
+
+    backend = RayBackend(jobs=1, address=address, poll_interval=0.3)
+    kept: list = []
+    backend._end = lambda att, graceful=True: kept.append(att)  # type: ignore[method-assign]
+    run_dir = work / "overlap" / "seed0"
+    trial = Trial(run_dir, preset="quickstart", overrides=("seed=0", *trial_args),
+                  log=work / "overlap" / "seed0.log", name="seed0")
+    res: dict = {"both_ran": False, "cut_off": 0}
+    with backend:
+        backend.submit([trial])
+        deadline = time.time() + 300
+        while time.time() < deadline and not backend.poll().finished:
+            running = backend._running.get("seed0")
+            if not res["cut_off"] and running is not None and running.started and list(
+                    (run_dir / "checkpoints").glob("ckpt_*.npz")):
+                backend._lost(running, "cut off by the scenario", graceful=False)
+                res["cut_off"] += 1
+            res["both_ran"] = res["both_ran"] or len(_trial_pids(scratch)) >= 2
+            time.sleep(0.1)
+        result = backend.results()[0]
+        for att in kept:  # the cut-off attempt's actor (and the finished one's), left alone
+            ray.kill(att.actor)
+    res.update(state=result.state.value, attempts=result.attempts, error=result.error)
     return res
 
 
@@ -194,12 +237,7 @@ def main() -> None:
             killed["removed_at_s"] = time.time() - t0
             cluster.add_node(**node_args)  # a fresh node joins mid-sweep
         out["killed"] = killed
-        try:
-            proc.wait(timeout=max(10.0, deadline - time.time()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+        _finish(proc, deadline, log)
         out["sweep"] = {"returncode": proc.returncode,
                         "output": (work / "sweep.out").read_text()[-6000:]}
         time.sleep(2.0)  # a killed trial's process gets its SIGKILL from its dead parent
@@ -207,6 +245,9 @@ def main() -> None:
         out["stall"] = _stall(work, cli, scratch, trial_args)
         time.sleep(2.0)
         out["leftover_after_stall"] = _processes(str(scratch))
+        out["overlap"] = _overlap(work, scratch, cluster.address, trial_args)
+        time.sleep(2.0)
+        out["leftover_after_overlap"] = _processes(str(scratch))
     finally:
         address = cluster.address
         cluster.shutdown()

@@ -11,13 +11,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 from sweep_helpers import TRIAL, comparable, scratch_processes, unshare_problem
 
-from taskrl.sweeps import RayBackend, Trial, TrialState, run_trials
+from taskrl.sweeps import RayBackend, Trial, TrialResult, TrialState, run_trials
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra "
                           "(pip install -e '.[ray]')")
@@ -47,6 +47,24 @@ def local_ray(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 def _py(code: str, *args: str) -> tuple[str, ...]:
     return (sys.executable, "-c", code, *args)
+
+
+def _seed0(tmp_path: Path) -> Trial:
+    """Seed 0 of the tiny trial into ``tmp_path/seed0``."""
+    return Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
+                 log=tmp_path / "seed0.log", name="seed0")
+
+
+def _drive(backend: RayBackend, trial: Trial, meanwhile: Callable[[], None],
+           interval: float = 0.2) -> TrialResult:
+    """Run ``trial`` on ``backend``, calling ``meanwhile()`` between polls (to break it)."""
+    with backend:
+        backend.submit([trial])
+        deadline = time.time() + 300
+        while time.time() < deadline and not backend.poll().finished:
+            meanwhile()
+            time.sleep(interval)
+        return backend.results()[0]
 
 
 def test_results_come_home_and_failures_are_not_retried(tmp_path: Path, local_ray: Path) -> None:
@@ -93,24 +111,17 @@ def test_killed_trial_process_resumes_to_the_uninterrupted_metrics(
         tmp_path: Path, local_ray: Path, references: Path) -> None:
     """SIGKILL the run's process once a checkpoint is home: the trial is retried as `taskrl
     resume` from that checkpoint and ends with the same metrics as an uninterrupted run."""
-    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
-                  log=tmp_path / "seed0.log", name="seed0")
-    backend = RayBackend(jobs=1, poll_interval=0.3)
-    killed = False
-    with backend:
-        backend.submit([trial])
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            p = backend.poll()
-            if p.finished:
-                break
-            if not killed and list((tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
-                procs = [ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]
-                if procs:
-                    os.kill(int(procs[0].split(":")[0]), signal.SIGKILL)
-                    killed = True
-            time.sleep(0.2)
-        result = backend.results()[0]
+    trial = _seed0(tmp_path)
+    killed = []
+
+    def kill_once_a_checkpoint_is_home() -> None:
+        if not killed and list((tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
+            procs = [ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]
+            if procs:
+                os.kill(int(procs[0].split(":")[0]), signal.SIGKILL)
+                killed.append(procs[0])
+
+    result = _drive(RayBackend(jobs=1, poll_interval=0.3), trial, kill_once_a_checkpoint_is_home)
     assert killed
     assert result.state is TrialState.DONE, (result.error, trial.log.read_text()[-3000:])
     assert result.attempts == 2
@@ -189,27 +200,30 @@ def test_two_node_cluster_loses_its_worker_node(tmp_path: Path, references: Path
     assert "no answer for" in log and "sync_timeout 4 s" in log
     assert comparable(run) == comparable(work / "stall_reference")
 
+    # 6: the retry runs while the first attempt's process still runs (a node that cannot be
+    # told to stop): two live attempts, one writer of the run dir
+    ov = out["overlap"]
+    assert ov["cut_off"] == 1 and ov["both_ran"], ov
+    assert ov["state"] == "done" and ov["attempts"] == 2, ov
+    assert out["leftover_after_overlap"] == []
+    assert comparable(work / "overlap" / "seed0") == comparable(references / "seed0")
+
 @pytest.mark.slow
 def test_a_stop_signal_reaches_a_ray_trial_and_its_checkpoint_comes_home(
         tmp_path: Path, local_ray: Path, references: Path) -> None:
     """`interrupt(SIGTERM)` once the trial has started training: its process (on the Ray
     worker) checkpoints at its loop's end and exits 75; the checkpoint comes home with the last
     sync; resumed through Ray, the trial ends with the uninterrupted run's metrics."""
-    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
-                  log=tmp_path / "seed0.log", name="seed0")
+    trial = _seed0(tmp_path)
     backend = RayBackend(jobs=1, poll_interval=0.3)
-    interrupted = False
-    with backend:
-        backend.submit([trial])
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            if backend.poll().finished:
-                break
-            if not interrupted and (tmp_path / "seed0" / "metrics.jsonl").exists():
-                backend.interrupt(signal.SIGTERM)
-                interrupted = True
-            time.sleep(0.2)
-        result = backend.results()[0]
+    interrupted = []
+
+    def stop_once_it_trains() -> None:
+        if not interrupted and (tmp_path / "seed0" / "metrics.jsonl").exists():
+            backend.interrupt(signal.SIGTERM)
+            interrupted.append(True)
+
+    result = _drive(backend, trial, stop_once_it_trains)
     assert interrupted
     assert result.state is TrialState.STOPPED and result.returncode == 75, result.error
     log = trial.log.read_text()
@@ -231,25 +245,19 @@ def test_a_retry_while_the_first_attempt_still_runs_has_one_writer(
     backend = RayBackend(jobs=1, poll_interval=0.3)
     kept: list = []
     monkeypatch.setattr(backend, "_end", lambda att, graceful=True: kept.append(att))
-    trial = Trial(tmp_path / "seed0", preset="quickstart", overrides=("seed=0", *TRIAL),
-                  log=tmp_path / "seed0.log", name="seed0")
-    overlap = False
-    with backend:
-        backend.submit([trial])
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            if backend.poll().finished:
-                break
-            running = backend._running.get("seed0")
-            if not kept and running is not None and running.started and list(
-                    (tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
-                backend._lost(running, "the test cut it off", graceful=False)
-            procs = [ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]
-            overlap = overlap or len(procs) >= 2
-            time.sleep(0.1)
-        result = backend.results()[0]
-        for att in kept:  # the cut-off attempt's actor, still alive until now
-            ray.kill(att.actor)
+    overlap = []
+
+    def cut_off_the_first_attempt() -> None:
+        running = backend._running.get("seed0")
+        if not kept and running is not None and running.started and list(
+                (tmp_path / "seed0" / "checkpoints").glob("ckpt_*.npz")):
+            backend._lost(running, "the test cut it off", graceful=False)
+        if len([ln for ln in scratch_processes(str(local_ray)) if "taskrl.cli" in ln]) >= 2:
+            overlap.append(True)
+
+    result = _drive(backend, _seed0(tmp_path), cut_off_the_first_attempt, interval=0.1)
+    for att in kept:  # the cut-off attempt's actor, still alive until now
+        ray.kill(att.actor)
     assert kept and overlap, "the retry should have run beside the first attempt"
     assert result.state is TrialState.DONE and result.attempts == 2, result.error
     assert comparable(tmp_path / "seed0") == comparable(references / "seed0")
