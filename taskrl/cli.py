@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -40,8 +41,13 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _announce(result) -> None:
+    import importlib.util
+
     print(f"run dir:      {result.run_dir}")
-    print(f"tensorboard:  tensorboard --logdir {result.run_dir / 'tb'}")
+    board = f"tensorboard --logdir {result.run_dir / 'tb'}"
+    if importlib.util.find_spec("tensorboard") is None:  # not a dependency of taskrl itself
+        board += "   (TensorBoard is not installed: pip install tensorboard)"
+    print(f"tensorboard:  {board}")
     if result.curve_png is not None:
         print(f"curve:        {result.curve_png}")
     if result.final_eval_return is not None:
@@ -57,6 +63,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
     run = Run.create(config, Path(args.run_dir) if args.run_dir else None)
     print(f"training {config.preset} in {run.run_dir}", file=sys.stderr)
     _announce(run.train(progress=not args.no_progress))
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    """``taskrl show PRESET [key=value ...]``: the resolved, validated config as YAML (what
+    ``train`` would write to config.yaml), without training."""
+    import yaml
+
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+
+    config = apply_overrides(get_preset(args.preset), args.overrides)
+    print(yaml.safe_dump(config.to_dict(), sort_keys=False), end="")
     return 0
 
 
@@ -229,8 +248,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from taskrl import __version__
+
     p = _Parser(prog="taskrl", description=__doc__,
                 epilog="--debug (anywhere): show the traceback of an error")
+    p.add_argument("--version", action="version", version=f"taskrl {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     ls = sub.add_parser("list", help="list presets, or one registry: task families, "
                         "relabelers, agents, sweep backends")
@@ -246,6 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where the run goes (default runs/<preset>/seed<k>-<date>-<time>)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(fn=_cmd_train)
+
+    sh = sub.add_parser("show", help="print a preset's resolved config (with key=value "
+                        "overrides) as YAML, without training")
+    sh.add_argument("preset", help="a preset name (`taskrl list`)")
+    sh.add_argument("overrides", nargs="*", metavar="key=value")
+    sh.set_defaults(fn=_cmd_show)
 
     r = sub.add_parser("resume", help="resume a run from its latest checkpoint; total_steps=N "
                        "trains a run on to a new budget")
@@ -351,6 +379,10 @@ def _analysis_parser(sub: argparse._SubParsersAction, name: str, help: str, task
     return p
 
 
+_OVERRIDE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*=")
+"""A ``key=value`` override (not an option, not a path)."""
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
@@ -367,7 +399,14 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("TASKRL_DEBUG", "") not in ("", "0")
-    args = build_parser().parse_args([a for a in argv if a != "--debug"])
+    parser = build_parser()
+    args, rest = parser.parse_known_args([a for a in argv if a != "--debug"])
+    # key=value overrides may follow the options too (`taskrl sweep P --seeds 2 total_steps=N`)
+    stray = [a for a in rest if not (_OVERRIDE.match(a) and hasattr(args, "overrides"))]
+    if stray:
+        parser.error(f"unrecognized arguments: {' '.join(stray)}")
+    if rest:
+        args.overrides = [*(args.overrides or []), *rest]
     try:
         return args.fn(args)
     except TaskRLError as exc:

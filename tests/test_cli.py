@@ -69,3 +69,34 @@ def test_overrides_are_typed() -> None:
 
     cfg = apply_overrides(get_preset("quickstart"), ["total_steps=1e4", "hidden=64,32", "lr=1e-3"])
     assert cfg.total_steps == 10_000 and cfg.hidden == (64, 32) and cfg.lr == 1e-3
+
+
+def test_version_and_show(capsys) -> None:
+    import yaml
+
+    from taskrl import __version__
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0 and capsys.readouterr().out.strip() == f"taskrl {__version__}"
+    assert main(["show", "quickstart", "total_steps=1234", "lr=1e-3"]) == 0
+    shown = yaml.safe_load(capsys.readouterr().out)
+    assert shown["preset"] == "quickstart" and shown["total_steps"] == 1234
+    assert shown["lr"] == 1e-3 and shown["env"] == "PointReacher:sparse=1"
+    assert "unknown config key 'nope'" in _error(capsys, ["show", "quickstart", "nope=1"])
+
+
+def test_overrides_may_follow_the_options(capsys, tmp_path) -> None:
+    """`taskrl train P --run-dir D key=value ...`: the order the README uses for sweeps."""
+    run_dir = tmp_path / "r"
+    assert main(["train", "quickstart", "--run-dir", str(run_dir), "--no-progress",
+                 "total_steps=40", "warmup_steps=20", "hidden=8,8", "eval_every=20",
+                 "eval_tasks=5"]) == 0
+    assert "total_steps: 40" in (run_dir / "config.yaml").read_text()
+    capsys.readouterr()
+    for argv, bad in ((["train", "quickstart", "--bogus"], "--bogus"), (["eval", "some_run", "x=1"], "x=1")):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert info.value.code == 2 and len(err) == 1, err
+        assert f"unrecognized arguments: {bad}" in err[0]
