@@ -35,6 +35,7 @@ from taskrl.checkpoint import (
 )
 from taskrl.config import RunConfig
 from taskrl.errors import NonFiniteEnvError, TaskRLError
+from taskrl.rundir import load_config, read_jsonl, read_metrics, write_jsonl
 from taskrl.runlock import LOCK_NAME, RunLock
 from taskrl.stop import RunStopped, StopRequest
 from taskrl.trainers import Trainer, make_trainer
@@ -48,59 +49,6 @@ class NonFiniteLossError(TaskRLError):
 def default_run_dir(config: RunConfig, root: Path = Path("runs")) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return root / config.preset / f"seed{config.seed}-{stamp}"
-
-
-def _read_jsonl(path: Path) -> tuple[list[dict[str, Any]], bool]:
-    """The rows of an append-only log, and whether its last line is torn.
-
-    Every row is written as one line ending in a newline; text after the last newline is
-    what a kill during an append leaves (a torn write) and is ignored. A damaged line before
-    it is a one-line :class:`TaskRLError`."""
-    if not path.exists():
-        return [], False
-    text = path.read_bytes().decode("utf-8", errors="replace")
-    *lines, tail = text.split("\n")
-    rows: list[dict[str, Any]] = []
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except ValueError:
-            row = None
-        if not isinstance(row, dict) or not isinstance(row.get("env_steps"), int):
-            raise TaskRLError(f"{path} line {n} is damaged (not a JSON row with env_steps); "
-                              "delete that line or restore the file")
-        rows.append(row)
-    return rows, bool(tail.strip())
-
-
-def _write_jsonl(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Replace ``path`` by ``rows`` atomically (temporary file, fsync, rename)."""
-    write_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))
-
-
-def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
-    """The rows of ``metrics.jsonl`` (a torn last line, from a kill mid-write, left out)."""
-    return _read_jsonl(Path(run_dir) / "metrics.jsonl")[0]
-
-
-def load_config(run_dir: Path) -> RunConfig:
-    """The validated config of ``run_dir``; a missing or damaged ``config.yaml`` is a one-line
-    :class:`TaskRLError`."""
-    run_dir = Path(run_dir)
-    path = run_dir / "config.yaml"
-    if not run_dir.is_dir() or not path.is_file():
-        raise TaskRLError(f"{run_dir} is not a run directory (no config.yaml)")
-    try:
-        raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise TaskRLError(f"{path} is damaged ({first}); restore it or start a new run") from None
-    try:
-        return RunConfig.from_dict(raw).validate()
-    except TaskRLError as exc:
-        raise TaskRLError(f"{path} is damaged: {exc}") from None
 
 
 def _check_new_run_dir(run_dir: Path) -> None:
@@ -222,7 +170,7 @@ class Run:
             raise
         run.lock = lock
         try:
-            logs = {p: _read_jsonl(p) for p in (run.metrics_path, run.evals_path)}
+            logs = {p: read_jsonl(p) for p in (run.metrics_path, run.evals_path)}
             run._restore(write=True)
             steps = run.trainer.env_steps
             if total_steps is not None and total_steps != config.total_steps:
@@ -236,7 +184,7 @@ class Run:
                     if torn:
                         run.notes.append(f"dropped the torn last line of {path} (a kill "
                                          "during a write)")
-                    _write_jsonl(path, keep)
+                    write_jsonl(path, keep)
         except BaseException:
             run.close()
             raise

@@ -101,7 +101,7 @@ def find_run_dirs(paths: list[Path]) -> list[Path]:
 
 
 def load_curves(run_dirs: list[Path]) -> list[RunCurve]:
-    from taskrl.run import load_config, read_metrics  # one-line errors on damaged files
+    from taskrl.rundir import load_config, read_metrics  # one-line errors on damaged files
 
     curves = []
     for d in run_dirs:

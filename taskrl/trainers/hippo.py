@@ -240,7 +240,7 @@ def load_pretrained_skills(run_dir: Path, seed: int | None = None) -> tuple[Any,
     """``(skill parameters, observation normaliser state)`` of the latest checkpoint of the
     HiPPO or DIAYN run in ``run_dir`` (:meth:`HiPPOAgent.load_skills` takes both)."""
     from taskrl.checkpoint import list_checkpoints, load_checkpoint
-    from taskrl.run import load_config
+    from taskrl.rundir import load_config
 
     run_dir = resolve_run_dir(run_dir, seed)
     source = load_config(run_dir)

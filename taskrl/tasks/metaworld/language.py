@@ -15,14 +15,25 @@ marked ``# added``. ``stick-pull`` is kept as printed although its sentences rep
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from taskrl.errors import TaskRLError
 
-if TYPE_CHECKING:
-    from taskrl.tasks.metaworld.encoders import WordEncoder
+
+@runtime_checkable
+class WordEncoder(Protocol):
+    """Maps words to fixed vectors (thesis 003, §4.3): ``encode(words) -> (n, dim)`` float32."""
+
+    name: str
+    dim: int
+
+    def encode(self, words: Sequence[str]) -> np.ndarray:
+        """Vectors of ``words``, one row each: ``(len(words), dim)`` float32."""
+        ...
+
 
 GOAL_TOKEN = "goal_pos"
 """The token whose row carries the goal position instead of a word vector (appendix D)."""
