@@ -19,6 +19,12 @@ Finished runs are skipped and unfinished ones resumed, so a killed invocation co
     python benchmarks/gh_goal_term.py --settings quickstart --seeds 5          # ~1 h, 2 cores
     python benchmarks/gh_goal_term.py --settings original --steps 5000 \\
         --strategies none,advantage,air --goal-terms sparse
+    python benchmarks/gh_goal_term.py --settings original --steps 5000 --seeds 3 \\
+        --goal-terms sparse --strategies advantage,air --extra own_candidate=true
+
+``--extra key=value`` (repeatable) adds overrides to every run of the invocation: its entry in
+the JSON is named ``<settings> key=value ...`` (runs under ``ROOT/<that name>``), beside the plain
+one, and its rows are compared with the plain entry's None where it trains no None of its own.
 """
 
 from __future__ import annotations
@@ -59,50 +65,67 @@ def budget(settings: str, steps: int | None) -> int:
                                else "gh-pointreacher-none").total_steps
 
 
+def entry_name(settings: str, extra: list[str]) -> str:
+    """The results entry (and run folder) of a settings with ``--extra`` overrides."""
+    return " ".join([settings, *extra])
+
+
 def run_groups(root: Path, settings: str, terms: list[str], strategies: list[str], seeds: int,
-               steps: int | None, jobs: int) -> None:
+               steps: int | None, jobs: int, extra: list[str] | None = None) -> None:
     total = budget(settings, steps)
     trials = []
     for s in range(seeds):  # seed-major: an interrupted invocation leaves every group comparable
         for term in terms:
             for strategy in strategies:
-                run_dir = root / settings / term / strategy / f"seed{s}"
+                run_dir = (root / entry_name(settings, extra or []).replace(" ", "_") / term
+                           / strategy / f"seed{s}")
                 if needs_steps(run_dir, total):
                     trials.append(resume_command(run_dir))
                 elif not (run_dir / "config.yaml").exists():
                     preset, overrides = trial_args(settings, term, strategy, steps)
-                    trials.append(train_command(preset, s, overrides, run_dir))
+                    trials.append(train_command(preset, s, [*overrides, *(extra or [])],
+                                                run_dir))
     print(f"{len(trials)} runs to train, {jobs} at a time", flush=True)
     run_queue(trials, jobs)
 
 
 def summarise(root: Path, settings: str, terms: list[str], strategies: list[str],
-              steps: int | None) -> dict:
-    """Per goal term and strategy: the finals over seeds and their comparison with None."""
+              steps: int | None, extra: list[str] | None = None) -> dict:
+    """Per goal term and strategy: the finals over seeds and their comparison with None (the
+    plain settings' None where an ``--extra`` invocation trains none of its own)."""
     total = budget(settings, steps)
+    folder = entry_name(settings, extra or []).replace(" ", "_")
+
+    def finished(path: Path) -> list:
+        if not path.is_dir():
+            return []
+        dirs = [d for d in find_run_dirs([path])
+                if read_metrics(d) and read_metrics(d)[-1]["env_steps"] >= total]
+        return load_curves(dirs) if dirs else []
+
     out: dict[str, dict] = {}
     for term in terms:
         rows: dict[str, dict] = {}
-        curves = {}
-        for strategy in strategies:
-            dirs = [d for d in find_run_dirs([root / settings / term / strategy])
-                    if read_metrics(d) and read_metrics(d)[-1]["env_steps"] >= total]
-            if dirs:
-                curves[strategy] = load_curves(dirs)
-        none = curves.get("none")
+        curves = {s: c for s in strategies if (c := finished(root / folder / term / s))}
+        none = curves.get("none") or finished(root / settings / term / "none") or None
         none_finals = None if none is None else np.array([c.returns[-1] for c in none])
         none_steps, none_mean, _ = aggregate(none) if none is not None else (None, None, None)
         for strategy, group in curves.items():
             steps_s, mean, std = aggregate(group)
             finals = np.array([c.returns[-1] for c in group])
             se = float(finals.std(ddof=1) / np.sqrt(len(finals))) if len(finals) > 1 else None
+            shares = [r["relabel/own_task_share"] for c in group for r in read_metrics(c.run_dir)
+                      if "relabel/own_task_share" in r]
             row = {"final_returns": finals.tolist(), "seeds": [c.seed for c in group],
+                   # how often a relabeled copy's task is the trajectory's own (E2: with
+                   # own_candidate=true the original code stores such a copy once)
+                   "own_task_share": float(np.mean(shares)) if shares else None,
                    "final_return_mean": float(finals.mean()), "final_return_se": se,
                    "final_return_ci95": ci95(finals),
                    "last5_eval_mean": float(np.mean(mean[-LATE_EVALS:])),
                    "curve_steps": steps_s.tolist(), "curve_mean": mean.tolist(),
                    "curve_std": std.tolist()}
-            if none_finals is not None and strategy != "none" and len(finals) > 1 \
+            if none_finals is not None and group is not none and len(finals) > 1 \
                     and len(none_finals) > 1:
                 se_diff = float(np.sqrt(finals.var(ddof=1) / len(finals)
                                         + none_finals.var(ddof=1) / len(none_finals)))
@@ -154,6 +177,8 @@ def main() -> None:
     p.add_argument("--goal-terms", default="dense,sparse")
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--root", default="runs/bench-gh_goal_term")
+    p.add_argument("--extra", action="append", default=[], metavar="key=value",
+                   help="overrides for every run (an entry of its own)")
     args = p.parse_args()
     strategies = [s for s in args.strategies.split(",") if s]
     terms = [t for t in args.goal_terms.split(",") if t]
@@ -164,14 +189,16 @@ def main() -> None:
                          f"{', '.join(STRATEGIES)}; goal terms: {', '.join(GOAL_TERMS)}")
     root = Path(args.root)
     t0 = time.time()
-    run_groups(root, args.settings, terms, strategies, args.seeds, args.steps, args.jobs)
+    run_groups(root, args.settings, terms, strategies, args.seeds, args.steps, args.jobs,
+               args.extra)
     previous = previous_results("gh_goal_term") or {}
     entries = dict(previous.get("settings") or {})
-    entries[args.settings] = {
+    entries[entry_name(args.settings, args.extra)] = {
         "seeds": args.seeds, "total_steps": budget(args.settings, args.steps),
         "strategies": strategies, "date": time.strftime("%Y-%m-%d"),
         "wall_clock_s": round(time.time() - t0, 1), "command": command_line(),
-        "goal_terms": summarise(root, args.settings, terms, strategies, args.steps),
+        "extra": args.extra,
+        "goal_terms": summarise(root, args.settings, terms, strategies, args.steps, args.extra),
     }
     res = {"settings": entries}
     write_results("gh_goal_term", res, markdown(res))
