@@ -115,6 +115,11 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
     Algorithm 4 line 2 (and Algorithm 5 line 1) draws all K candidates v_j ~ T. The original
     code puts the own z first (ORIGINALS.md); ``own_candidate=true`` reproduces it, and every
     Generalized Hindsight result recorded before this field existed used it."""
+    store_own_once: bool = False
+    """Whether a relabeled copy whose task is the trajectory's own z is left out (the original
+    is stored anyway), so the trajectory is not stored twice under one task: the original
+    code's ``add_path`` (its advantage and random relabeling, with ``own_candidate``); its AIR
+    path stores both copies. Off by default: thesis 001 Algorithm 3 stores every copy."""
     cache_size: int = 500
     """N: number of most recent trajectories AIR compares against."""
     n_relabels: int = 1

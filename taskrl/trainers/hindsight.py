@@ -120,6 +120,9 @@ class HindsightTrainer:
         (``relabel/<key>``, interface 1 of plan 4; non-finite values left out)."""
         relabeled = self.relabeler.select(trajs, self._context())
         for traj, extra in zip(trajs, relabeled, strict=True):
+            if self.config.store_own_once:  # the original code's add_path (GHConfig)
+                own = np.asarray(traj.z, np.float32)
+                extra = [z for z in extra if not np.array_equal(np.asarray(z, np.float32), own)]
             self.buffer.add_trajectory(self.family, traj, [traj.z, *extra])
             self.cache.add(traj)
         self.env_steps += sum(len(t) for t in trajs)

@@ -159,3 +159,16 @@ def test_own_candidate_decides_whether_the_own_z_is_among_the_candidates(own: bo
     chosen = select([traj], trainer._context())[0]
     has_own = any(np.array_equal(z, traj.z.astype(np.float32)) for z in chosen)
     assert has_own == own
+
+
+@pytest.mark.parametrize("once", [False, True])
+def test_store_own_once_stores_a_trajectory_relabeled_to_its_own_task_once(once: bool) -> None:
+    """With one candidate, the own z (own_candidate), every relabeled copy has the own task:
+    stored again by default (thesis 001 Algorithm 3), left out with store_own_once (the original
+    code's add_path)."""
+    cfg = replace(TINY, relabeler="max_reward", own_candidate=True, n_candidates=1,
+                  store_own_once=once).validate()
+    trainer = HindsightTrainer(cfg)
+    metrics = trainer.train_loop()
+    assert metrics["relabel/own_task_share"] == 1.0
+    assert len(trainer.buffer) == trainer.env_steps * (1 if once else 2)
