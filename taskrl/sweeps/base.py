@@ -233,6 +233,13 @@ class PollingBackend:
         )
 
 
+def stopped_by_signal(code: int | None, interrupted: int | None) -> bool:
+    """Whether a trial's exit ``code`` means the stop signal ended it: it checkpointed
+    (:data:`~taskrl.stop.EXIT_STOPPED`), or the sweep's signal ``interrupted`` came before its
+    first loop (killed by that signal, nothing to checkpoint yet)."""
+    return code == EXIT_STOPPED or (interrupted is not None and code == -interrupted)
+
+
 def stopped_note(code: int | None) -> str:
     """What a trial that exited with ``code`` (:data:`~taskrl.stop.EXIT_STOPPED`) left."""
     if code == EXIT_STOPPED:

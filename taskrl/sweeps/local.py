@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import IO, Any, Self
 
 from taskrl.errors import TaskRLError
-from taskrl.stop import EXIT_STOPPED
 from taskrl.sweeps.base import (
     PollingBackend,
     SweepProgress,
@@ -23,6 +22,7 @@ from taskrl.sweeps.base import (
     die_with_parent,
     latest_metrics,
     stop_pending,
+    stopped_by_signal,
     stopped_note,
 )
 
@@ -158,10 +158,7 @@ class LocalBackend(PollingBackend):
             self._refresh(r)
             if code == 0:
                 r.state = TrialState.DONE
-            elif code == EXIT_STOPPED or (self._interrupted is not None
-                                          and code == -self._interrupted):
-                # the second case: the signal came before the run's first loop (nothing to
-                # checkpoint yet; --resume starts it again)
+            elif stopped_by_signal(code, self._interrupted):
                 r.state, r.error = TrialState.STOPPED, stopped_note(code)
             else:
                 r.state = TrialState.FAILED

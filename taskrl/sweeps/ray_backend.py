@@ -49,7 +49,6 @@ from typing import Any, Self
 from taskrl.atomic import TMP_SUFFIX, write_atomic
 from taskrl.errors import TaskRLError
 from taskrl.runlock import LOCK_NAME, RunLock
-from taskrl.stop import EXIT_STOPPED
 from taskrl.sweeps.base import (
     PollingBackend,
     SweepProgress,
@@ -59,6 +58,7 @@ from taskrl.sweeps.base import (
     die_with_parent,
     latest_metrics,
     stop_pending,
+    stopped_by_signal,
     stopped_note,
 )
 
@@ -461,8 +461,7 @@ class RayBackend(PollingBackend):
                 r.state = TrialState.DONE
                 self._unlock(r)
                 self._changed.append(r)
-            elif code == EXIT_STOPPED or (self._interrupted is not None
-                                          and code == -self._interrupted):
+            elif stopped_by_signal(code, self._interrupted):
                 r.state, r.error = TrialState.STOPPED, stopped_note(code)
                 self._unlock(r)
                 self._changed.append(r)
