@@ -229,6 +229,9 @@ class VMPOConfig(RunConfig, VMPOHyperparams):
             raise TaskRLError(f"core={self.core!r} is unknown; valid: gtrxl, gru, mlp")
         if self.core == "gtrxl" and self.d_model % self.num_heads:
             raise TaskRLError(f"d_model={self.d_model} must be a multiple of num_heads={self.num_heads}")
+        if self.separate_value_torso and self.core != "mlp":
+            raise TaskRLError(f"separate_value_torso=true needs core=mlp (core={self.core} keeps "
+                              "one memory state for both heads); set core=mlp or drop it")
         if self.batch_size % self.learner_microbatches:
             raise TaskRLError(f"learner_microbatches={self.learner_microbatches} must divide "
                               f"batch_size={self.batch_size}")
@@ -561,7 +564,7 @@ FIELD_RANGES: dict[str, Range] = {
     "eps_eta": POSITIVE, "eps_alpha_mu": POSITIVE, "eps_alpha_sigma": POSITIVE,
     "top_fraction": UNIT_OPEN_LOW, "replay_ratio": Range(1), "popart_beta": UNIT_OPEN_LOW,
     "d_model": POSITIVE, "core_layers": POSITIVE, "num_heads": POSITIVE,
-    "memory_len": POSITIVE,
+    "memory_len": POSITIVE, "init_std": POSITIVE,
     # PPOConfig, PPO
     "policy_hidden": POSITIVE, "value_hidden": POSITIVE, "adam_eps": POSITIVE,
     "minibatch_size": POSITIVE, "entropy_coef": NON_NEGATIVE, "value_clip": POSITIVE,

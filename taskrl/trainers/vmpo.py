@@ -51,7 +51,7 @@ import numpy as np
 
 from taskrl.agents.vmpo.agent import VMPOAgent, state_batch_axis
 from taskrl.agents.vmpo.hyperparams import VMPOHyperparams
-from taskrl.agents.vmpo.networks import VMPONetwork
+from taskrl.agents.vmpo.networks import MIN_STD, VMPONetwork, softplus_inverse
 from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays, prefixed, unprefixed
 from taskrl.config import VMPOConfig, section
 from taskrl.data.segment_replay import SegmentReplay
@@ -93,8 +93,11 @@ class VMPOTrainer:
         obs_dim = probe.observation_space.shape[0]
         act_dim = space.shape[0]
         head_tasks = self.num_tasks if cfg.popart else 1
+        offset = 0.0 if cfg.init_std is None else softplus_inverse(cfg.init_std - MIN_STD)
         net = VMPONetwork(act_dim, cfg.core, _core_kwargs(cfg), num_tasks=head_tasks,
-                          tanh_mean=cfg.tanh_mean)
+                          tanh_mean=cfg.tanh_mean, std_offset=offset,
+                          state_dependent_std=cfg.state_dependent_std,
+                          separate_value_torso=cfg.separate_value_torso)
         self.agent = VMPOAgent(obs_dim, act_dim, net, section(cfg, VMPOHyperparams), seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         core_state = self.agent.initial_core_state(cfg.n_envs)
@@ -258,9 +261,11 @@ class VMPOTrainer:
             learner.join()
             self._bootstrap_truncations(segment)
             self.replay.add(segment)
+            self.agent.observe(segment["obs"][:, :-1])
         else:
             segment, finished = self._collect_segment(self.agent.state.target_params, records)
             self.replay.add(segment)
+            self.agent.observe(segment["obs"][:, :-1])
             batches = self._draw_batches()
             self._learn(batches, infos)
         self.learner_steps += len(batches)

@@ -9,6 +9,10 @@ The learner step (Algorithm 2, lines 7-9) on a batch of segments:
    the temperature sees one scale for every task; KL terms against π_old (thesis 003 Eq. 2.9-2.11);
 4. Adam on (θ, φ, η, α_μ, α_Σ) (a second Adam for the multipliers with ``multiplier_lr``); π_old ← π every ``t_target`` learner steps (line 3 / 4).
 
+With ``normalize_obs`` every observation reaching the network, acting or learning, is first
+standardised by the running statistics in the state (:mod:`taskrl.nets.normalizer`), which
+:meth:`VMPOAgent.observe` updates with each stored segment; the replay keeps raw observations.
+
 With ``learner_microbatches`` k > 1 the memory core runs over the batch in k chunks
 (:mod:`taskrl.nets.microbatch`): the same update, computed chunk by chunk.
 """
@@ -38,6 +42,7 @@ from taskrl.agents.vmpo.losses import (
 )
 from taskrl.agents.vmpo.networks import VMPONetwork
 from taskrl.nets.microbatch import chunked_apply, chunked_vjp
+from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 from taskrl.nets.popart import (
     PopArtState,
     init_popart,
@@ -57,6 +62,7 @@ class VMPOState(NamedTuple):
     popart: PopArtState
     opt_state: Any
     learner_steps: jax.Array
+    obs_norm: ObsNormState
 
 
 def state_batch_axis(state: Any) -> Any:
@@ -70,13 +76,16 @@ def state_batch_axis(state: Any) -> Any:
 
 def make_optimizer(settings: VMPOHyperparams) -> optax.GradientTransformation:
     """Adam on ``(network params, multipliers)``: one Adam at ``lr`` (thesis 003 Algorithm 1,
-    line 7), or, with ``multiplier_lr``, a second Adam for the raw multipliers."""
-    if settings.multiplier_lr is None:
+    line 7), or, with ``multiplier_lr`` or ``max_grad_norm``, one Adam for the network (after
+    clipping its gradient to the global norm) and a second for the raw multipliers."""
+    if settings.multiplier_lr is None and settings.max_grad_norm is None:
         return optax.adam(settings.lr)
-    return optax.multi_transform(
-        {"net": optax.adam(settings.lr), "multipliers": optax.adam(settings.multiplier_lr)},
-        ("net", "multipliers"),
-    )
+    net = optax.adam(settings.lr)
+    if settings.max_grad_norm is not None:
+        net = optax.chain(optax.clip_by_global_norm(settings.max_grad_norm), net)
+    mult_lr = settings.lr if settings.multiplier_lr is None else settings.multiplier_lr
+    return optax.multi_transform({"net": net, "multipliers": optax.adam(mult_lr)},
+                                 ("net", "multipliers"))
 
 
 class VMPOAgent:
@@ -84,10 +93,10 @@ class VMPOAgent:
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
         self.opt = make_optimizer(settings)
-        init, self._learn, self._step, self._value = shared_functions(
+        init, self._learn, self._step, self._value, self._observe = shared_functions(
             self, (obs_dim, act_dim, net, settings), lambda t: (
                 jit_init(t._init), jax.jit(t._learn_impl), jax.jit(t._step_impl),
-                jax.jit(t._value_impl)))
+                jax.jit(t._value_impl), jax.jit(update_obs_norm)))
         self.state = init(seed)
 
     def _init(self, seed: int) -> VMPOState:
@@ -102,6 +111,7 @@ class VMPOAgent:
             params=params, target_params=params, multipliers=mult,
             popart=init_popart(self.net.num_tasks),
             opt_state=self.opt.init((params, mult)), learner_steps=jnp.zeros((), jnp.int32),
+            obs_norm=init_obs_norm(self.obs_dim),
         )
 
     def initial_core_state(self, batch: int) -> Any:
@@ -109,10 +119,20 @@ class VMPOAgent:
 
         return make_core(self.net.core_kind, **dict(self.net.core_kwargs)).initial_state(batch)
 
+    def _norm(self, norm: ObsNormState, obs: jax.Array) -> jax.Array:
+        return maybe_normalize(norm, obs, self.settings.normalize_obs, self.settings.obs_clip)
+
+    def observe(self, obs: np.ndarray) -> None:
+        """Merge stored observations ``(..., obs_dim)`` into the running normaliser (a no-op
+        without ``normalize_obs``)."""
+        if self.settings.normalize_obs:
+            self.state = self.state._replace(obs_norm=self._observe(
+                self.state.obs_norm, jnp.asarray(obs, jnp.float32)))
+
     # ---- acting ----------------------------------------------------------------------
-    def _step_impl(self, params, obs, core_state, reset):
-        mean, std, _, core_state = self.net.apply(params, obs, core_state, reset,
-                                                       method=VMPONetwork.step)
+    def _step_impl(self, params, norm, obs, core_state, reset):
+        mean, std, _, core_state = self.net.apply(params, self._norm(norm, obs), core_state, reset,
+                                                  method=VMPONetwork.step)
         return mean, std, core_state
 
     def act(self, obs: np.ndarray, core_state: Any, reset: np.ndarray,
@@ -125,7 +145,7 @@ class VMPOAgent:
         overrides the choice (a snapshot, when a learner thread updates the state meanwhile)."""
         if params is None:
             params = self.state.target_params if behaviour else self.state.params
-        mean, std, core_state = self._step(params, obs, core_state, reset)
+        mean, std, core_state = self._step(params, self.state.obs_norm, obs, core_state, reset)
         mean = np.asarray(mean)
         if deterministic:
             return mean, core_state
@@ -133,9 +153,10 @@ class VMPOAgent:
             raise ValueError("stochastic act() needs a numpy Generator")
         return (mean + np.asarray(std) * rng.standard_normal(mean.shape)).astype(np.float32), core_state
 
-    def _value_impl(self, params, popart, obs, core_state, task_ids):
+    def _value_impl(self, params, popart, norm, obs, core_state, task_ids):
         reset = jnp.zeros(obs.shape[:1], bool)
-        _, _, v_norm, _ = self.net.apply(params, obs, core_state, reset, method=VMPONetwork.step)
+        _, _, v_norm, _ = self.net.apply(params, self._norm(norm, obs), core_state, reset,
+                                         method=VMPONetwork.step)
         return unnormalize(popart, select_task(v_norm, task_ids), task_ids)
 
     def bootstrap_value(self, obs: np.ndarray, core_state: Any, task_ids: np.ndarray,
@@ -154,7 +175,8 @@ class VMPOAgent:
         tid = np.asarray(task_ids, np.int32)
         if self.net.num_tasks == 1:
             tid = np.zeros_like(tid)
-        value = self._value(params, self.state.popart, np.asarray(obs, np.float32), core_state, tid)
+        value = self._value(params, self.state.popart, self.state.obs_norm,
+                            np.asarray(obs, np.float32), core_state, tid)
         return np.asarray(value, np.float32)
 
     # ---- learning --------------------------------------------------------------------
@@ -166,7 +188,7 @@ class VMPOAgent:
 
     def _learn_impl(self, state: VMPOState, batch: dict[str, jax.Array], core_state: Any):
         s = self.settings
-        obs, resets = batch["obs"], batch["resets"]
+        obs, resets = self._norm(state.obs_norm, batch["obs"]), batch["resets"]
         task_ids = batch["task_ids"].astype(jnp.int32)
         n = obs.shape[1] - 1
         rewards, dones, actions = batch["rewards"][:, :n], batch["dones"][:, :n], batch["actions"][:, :n]
@@ -247,7 +269,7 @@ class VMPOAgent:
         info = {k: jnp.mean(v) for k, v in info.items()}
         info.update({"loss": loss, "return_mean": jnp.mean(returns),
                      "popart_sigma": jnp.mean(jnp.sqrt(jnp.maximum(popart.nu - popart.mu**2, 1e-8)))})
-        return VMPOState(params, target, mult, popart, opt_state, steps), info
+        return VMPOState(params, target, mult, popart, opt_state, steps, state.obs_norm), info
 
     # ---- checkpoint state ------------------------------------------------------------
     def state_leaves(self) -> list[np.ndarray]:

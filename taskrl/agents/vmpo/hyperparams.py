@@ -61,6 +61,27 @@ class VMPOHyperparams:
     multipliers α_μ,i and α_Σ,i and the bound ε_αμ / ε_αΣ per dimension (acme's MPO
     ``per_dim_constraining``); False: one KL summed over dimensions per bound (thesis 003
     Eq. 2.9-2.11)."""
+    normalize_obs: bool = False
+    """Feed observations standardised by a running mean / variance (:mod:`taskrl.nets.normalizer`,
+    updated with every segment the sampler stores; PPO's ``normalize_obs``) to the network, for
+    acting and learning alike. Not in the thesis (appendix B.1 feeds the raw state); off in its
+    presets."""
+    obs_clip: float = 10.0
+    """Standardised observations are clipped to ±``obs_clip`` (with ``normalize_obs``)."""
+    max_grad_norm: float | None = None
+    """Clip the network's gradient to this global norm before Adam (Stoix's V-MPO: 0.5); the
+    multipliers' gradients are not clipped. ``None``: no clipping (the thesis)."""
+    init_std: float | None = None
+    """The policy std at initialisation: an offset in the std head's softplus so that zero
+    pre-activations give this std (acme's MPO heads start σ near 0.3). ``None``: the head's own
+    start, softplus(0) ≈ 0.69."""
+    state_dependent_std: bool = True
+    """The std is an output of the policy head (thesis 003 App. B). False: one learned std per
+    action dimension, the same in every state (PPO's parameterisation), so KL_Σ measures only
+    changes of the std itself."""
+    separate_value_torso: bool = False
+    """The value head reads its own copy of the MLP core instead of sharing the policy's (PPO's
+    separate networks); ``core=mlp`` only. False: one shared core (thesis 003 App. B)."""
     replay_ratio: float = 1.0
     """Segments sampled per segment added to the FIFO replay, thesis 003 Algorithm 2; 1.0 is plain
     V-MPO (thesis 003 Algorithm 1); §5.1 chose 4 for all later experiments (the Meta-World presets)."""
