@@ -93,6 +93,8 @@ class Run:
         self.notes: list[str] = []
         """What opening the run dir found and did (damaged checkpoints skipped, torn log
         lines dropped), one line each, for the CLI to print."""
+        self.result: RunResult | None = None
+        """What :meth:`train` returned, kept by :func:`taskrl.train`."""
         self.lock: RunLock | None = None
         """The run dir's one-writer lock (:mod:`taskrl.runlock`), held from :meth:`create` /
         :meth:`resume` until :meth:`close` (which :meth:`train` calls at its end)."""

@@ -28,6 +28,27 @@ class Trainer(Protocol):
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         """Restore from :meth:`state_arrays` / :meth:`state_meta`."""
 
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> Any:
+        """The trained policy as an :data:`~taskrl.rollout.episodes.EpisodePolicy`
+        ``policy(obs (N, d), first (N,)) -> actions (N, act_dim)`` that keeps its own memory
+        (core state, skill schedule, option) between calls and clears it where ``first``;
+        ``task``: the task it acts for (task families: a task vector; DIAYN: a skill index;
+        the others take none). What the evaluation plays and :func:`taskrl.load` wraps."""
+
+
+def refuse_task(task: Any, algo: str) -> None:
+    """One-line error when a task is passed to a policy that takes none."""
+    if task is not None:
+        from taskrl.errors import TaskRLError
+
+        raise TaskRLError(f"{algo} policies are not task-conditioned; call act() without task=")
+
+
+def policy_rng(rng: np.random.Generator | None) -> np.random.Generator:
+    """The Generator a stochastic policy draws from (a fresh unseeded one when none is given)."""
+    return np.random.default_rng() if rng is None else rng
+
 
 class SamplerTrainer:
     """What trainers that step their envs through a ``SharedMemorySampler`` (``self.sampler``)

@@ -45,7 +45,7 @@ from taskrl.agents.hippo.commitment import TimeCommitment
 from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays
 from taskrl.config import DIAYNConfig
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import EVAL_SEED, run_episodes
+from taskrl.rollout.episodes import EVAL_SEED, EpisodePolicy, run_episodes
 from taskrl.trainers.hippo import _ROLLOUT_KEYS, HiPPOTrainer
 from taskrl.trainers.on_policy import time_limit_fields
 
@@ -199,6 +199,33 @@ class DIAYNTrainer(HiPPOTrainer):
 
     def evaluate(self) -> dict[str, Any]:
         return self.evaluate_skills(self.eval_env, self.config.eval_episodes, seed=EVAL_SEED)
+
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy` of one skill: ``task`` is the
+        skill index k (0 ≤ k < n_skills), its action (deterministic: the mean) at every step."""
+        cfg = self.config
+        if isinstance(task, np.ndarray) and task.size == 1:
+            task = task.item()
+        if isinstance(task, bool) or not isinstance(task, (int, np.integer)) \
+                or not 0 <= int(task) < cfg.n_skills:
+            raise TaskRLError(f"DIAYN policies act per skill: pass task=k with 0 <= k < "
+                              f"{cfg.n_skills} (n_skills), not {task!r}")
+        gen = np.random.default_rng() if rng is None else rng
+        skill = int(task)
+        state: dict[str, Any] = {}
+
+        def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
+            n = len(obs)
+            if first.all() or state.get("n") != n:  # the skills see the schedule's time input
+                state["tc"], state["n"] = TimeCommitment(n, cfg.p_min, cfg.p_max, gen), n
+            step = state["tc"].step()
+            _, a, *_ = self.agent.act(obs, step.time_remaining, np.zeros(n, bool),
+                                      np.full(n, skill, np.int32), gen,
+                                      deterministic=deterministic)
+            return a
+
+        return policy
 
     def evaluate_on(self, env: gym.Env, episodes: int, seed: int) -> list[float]:
         return self.evaluate_skills(env, max(1, episodes // self.config.n_skills),

@@ -163,6 +163,28 @@ class HindsightTrainer:
         )
         return self.eval_result(returns)
 
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> Any:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy` for one task z (a vector of the
+        family's ``task_dim``, checked: :meth:`~taskrl.tasks.base.TaskFamily.check_task`), or
+        one per row ``(N, task_dim)``; deterministic: tanh of the mean, as the evaluation."""
+        from taskrl.errors import TaskRLError
+
+        if task is None:
+            raise TaskRLError(f"{self.config.env} policies act for a task: pass task= a vector "
+                              f"of {self.family.task_dim} numbers (e.g. one of the run's eval "
+                              "tasks, or family.sample_tasks(rng, 1)[0])")
+        z = np.asarray(task, np.float32)
+        z = self.family.check_task(z) if z.ndim <= 1 else np.stack(
+            [self.family.check_task(row) for row in z])
+        gen = None if deterministic else (np.random.default_rng() if rng is None else rng)
+
+        def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
+            tasks = np.broadcast_to(z, (len(obs), z.shape[-1]))
+            return self.agent.act(obs, tasks, gen, deterministic)
+
+        return policy
+
     # ---- checkpoint state -------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:
         return {**leaves_to_arrays(self.agent.state_leaves()),

@@ -31,9 +31,10 @@ from taskrl.agents.hippo.agent import HiPPOAgent, HiPPOHyperparams
 from taskrl.agents.hippo.commitment import CommitmentStep, TimeCommitment
 from taskrl.config import DIAYNConfig, HiPPOConfig, section
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import run_episodes
+from taskrl.rollout.episodes import EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.tasks.registry import make_env
+from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.trainers.on_policy import OnPolicyTrainer, time_limit_fields
 
 _ROLLOUT_KEYS = ("obs", "time_remaining", "decision", "z", "actions", "skill_log_probs",
@@ -170,21 +171,29 @@ class HiPPOTrainer(OnPolicyTrainer):
         """Returns of ``episodes`` episodes of the deterministic hierarchy (argmax skill, mean
         action; periods still drawn from the schedule with a Generator seeded by ``seed``) on
         ``env``, reset with seeds ``seed, seed + 1, …``."""
-        rng = np.random.default_rng(seed)
-        cfg = self.config
+        policy = self.acting_policy(rng=np.random.default_rng(seed))
+        ep = run_episodes([env], policy, n_episodes=episodes, seeds=range(seed, seed + episodes))
+        return ep.returns.tolist()
+
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy`: the hierarchy (deterministic:
+        argmax skill and mean action), a skill period drawn from the schedule with ``rng``;
+        a step where every row is ``first`` starts a fresh schedule."""
+        refuse_task(task, "HiPPO")
+        gen, cfg = policy_rng(rng), self.config
         state: dict[str, Any] = {}
 
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
-            if first.all():  # a new wave of episodes: a fresh schedule, no skill yet
-                state["tc"] = TimeCommitment(len(obs), cfg.p_min, cfg.p_max, rng)
+            if first.all() or len(state.get("z", ())) != len(obs):  # a fresh schedule, no skill
+                state["tc"] = TimeCommitment(len(obs), cfg.p_min, cfg.p_max, gen)
                 state["z"] = np.zeros(len(obs), np.int32)
             step = state["tc"].step()
             state["z"], a, *_ = self.agent.act(obs, step.time_remaining, step.decision,
-                                               state["z"], rng, deterministic=True)
+                                               state["z"], gen, deterministic=deterministic)
             return a
 
-        ep = run_episodes([env], policy, n_episodes=episodes, seeds=range(seed, seed + episodes))
-        return ep.returns.tolist()
+        return policy
 
     # ---- checkpoints ------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:

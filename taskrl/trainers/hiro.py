@@ -41,10 +41,10 @@ from taskrl.agents.offpolicy import make_offpolicy_agent
 from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays
 from taskrl.config import HIROConfig
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import run_episodes
+from taskrl.rollout.episodes import EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.tasks.registry import make_env
-from taskrl.trainers.base import SamplerTrainer
+from taskrl.trainers.base import SamplerTrainer, refuse_task
 from taskrl.trainers.hippo import robot_obs_dim_of
 
 _SEG_KEYS = ("seg_t", "goal", "seg_action", "seg_obs0", "seg_reward", "seg_obs", "seg_actions")
@@ -209,30 +209,37 @@ class HIROTrainer(SamplerTrainer):
     def evaluate_on(self, env: gym.Env, episodes: int, seed: int) -> list[float]:
         """Returns of ``episodes`` episodes of the deterministic hierarchy (a new goal every c
         steps, both levels' mean actions) on ``env``, reset with seeds ``seed, …``."""
-        cfg, idx = self.config, self.goal_idx
+        ep = run_episodes([env], self.acting_policy(), n_episodes=episodes,
+                          seeds=range(seed, seed + episodes))
+        return ep.returns.tolist()
+
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy`: a new goal every c steps, moved
+        by the goal transition h in between; deterministic: both levels' mean actions, else
+        with their exploration noise (drawn from the trainer's own Generator; ``rng`` unused)."""
+        refuse_task(task, "HIRO")
+        cfg, idx, explore = self.config, self.goal_idx, not deterministic
         state: dict[str, Any] = {}
 
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
             obs = obs.astype(np.float32)
-            if first.all():
+            if first.all() or len(state.get("prev", ())) != len(obs):
+                state.clear()
                 state["t"] = 0
+            elif "prev" in state:  # the goal moves with h between decisions
+                state["goal"] = goal_transition(state["prev"][:, idx], state["goal"],
+                                                obs[:, idx])
             if state["t"] % cfg.high_period == 0:
-                state["goal"] = self._act(self.high, obs, len(idx), explore=False) * (
+                state["goal"] = self._act(self.high, obs, len(idx), explore=explore) * (
                     cfg.goal_scale)
             a = self._act(self.low, np.concatenate([obs, state["goal"]], axis=1),
-                          self.act_dim, explore=False)
+                          self.act_dim, explore=explore)
             state["prev"] = obs
             state["t"] += 1
             return self._to_env(a)
 
-        def tracked(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
-            if not first.all() and "prev" in state:  # the goal moves with h between decisions
-                state["goal"] = goal_transition(state["prev"][:, idx], state["goal"],
-                                                obs[:, idx])
-            return policy(obs, first)
-
-        ep = run_episodes([env], tracked, n_episodes=episodes, seeds=range(seed, seed + episodes))
-        return ep.returns.tolist()
+        return policy
 
     # ---- checkpoints ------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:

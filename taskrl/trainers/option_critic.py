@@ -20,9 +20,10 @@ from taskrl.agents.option_critic.agent import OptionCriticAgent
 from taskrl.agents.option_critic.hyperparams import OptionCriticHyperparams
 from taskrl.config import OptionCriticConfig, section
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import run_episodes
+from taskrl.rollout.episodes import EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.tasks.registry import make_env
+from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.trainers.on_policy import OnPolicyTrainer, time_limit_fields
 
 
@@ -88,18 +89,26 @@ class OptionCriticTrainer(OnPolicyTrainer):
     def evaluate_on(self, env: gym.Env, episodes: int, seed: int) -> list[float]:
         """Returns of ``episodes`` episodes of the deterministic agent (greedy options,
         termination where β ≥ ½, mean actions) on ``env``, reset with seeds ``seed, …``."""
-        rng = np.random.default_rng(seed)
+        policy = self.acting_policy(rng=np.random.default_rng(seed))
+        ep = run_episodes([env], policy, n_episodes=episodes, seeds=range(seed, seed + episodes))
+        return ep.returns.tolist()
+
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy`: options and actions
+        (deterministic: greedy options, termination where β ≥ ½, mean actions)."""
+        refuse_task(task, "Option-Critic")
+        gen = policy_rng(rng)
         state: dict[str, Any] = {}
 
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
-            if first.all():
+            if first.all() or len(state.get("option", ())) != len(obs):
                 state["option"] = np.zeros(len(obs), np.int32)
-            state["option"], a, _ = self.agent.act(obs, state["option"], first, rng,
-                                                   deterministic=True)
+            state["option"], a, _ = self.agent.act(obs, state["option"], first, gen,
+                                                   deterministic=deterministic)
             return a
 
-        ep = run_episodes([env], policy, n_episodes=episodes, seeds=range(seed, seed + episodes))
-        return ep.returns.tolist()
+        return policy
 
     # ---- checkpoints ------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:

@@ -10,15 +10,18 @@ mid-episode (the same format for any worker count).
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 
 from taskrl.agents.ppo.agent import PPOAgent, PPOHyperparams
 from taskrl.config import PPOConfig, section
 from taskrl.errors import TaskRLError
-from taskrl.rollout.episodes import run_episodes
+from taskrl.rollout.episodes import EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import ActionRepeat, SharedMemorySampler
 from taskrl.tasks.registry import make_env
+from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.trainers.on_policy import OnPolicyTrainer, time_limit_fields
 
 __all__ = ["ActionRepeat", "PPOTrainer"]
@@ -94,6 +97,15 @@ class PPOTrainer(OnPolicyTrainer):
         """Returns of ``episodes`` episodes of the deterministic (mean) policy on ``env``
         (reset with seeds ``seed, seed + 1, …``); ``env`` must match the training env's
         spaces; wrap it with ``self.env_wrapper`` first to get the training action repeat."""
-        ep = run_episodes([env], lambda obs, first: self.agent.act_deterministic(obs),
-                          n_episodes=episodes, seeds=range(seed, seed + episodes))
+        ep = run_episodes([env], self.acting_policy(), n_episodes=episodes,
+                          seeds=range(seed, seed + episodes))
         return ep.returns.tolist()
+
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """:meth:`taskrl.trainers.base.Trainer.acting_policy`: the mean μ(s), or a ~ π(·|s)."""
+        refuse_task(task, "PPO")
+        if deterministic:
+            return lambda obs, first: self.agent.act_deterministic(obs)
+        gen = policy_rng(rng)
+        return lambda obs, first: self.agent.act(obs, gen)[0]

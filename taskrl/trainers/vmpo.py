@@ -59,6 +59,7 @@ from taskrl.errors import TaskRLError
 from taskrl.rollout.episodes import EVAL_SEED, EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.rollout.vector import StepResult
+from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.tasks.base import task_structure
 from taskrl.tasks.registry import make_env, with_env_option
 
@@ -286,15 +287,20 @@ class VMPOTrainer:
         metrics["replay_ratio"] = self.replay.replay_ratio
         return metrics
 
-    def _policy(self, rng: np.random.Generator | None, deterministic: bool) -> EpisodePolicy:
-        """The online policy π for :func:`~taskrl.rollout.episodes.run_episodes`: batched, with
-        the cached core state, cleared where an episode starts."""
+    def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
+                      task: Any = None) -> EpisodePolicy:
+        """The online policy π (:meth:`taskrl.trainers.base.Trainer.acting_policy`; for
+        :func:`~taskrl.rollout.episodes.run_episodes`): batched, with the cached core state,
+        cleared where an episode starts. Instruction episodes carry their task in the
+        observation, so no ``task`` is taken."""
+        refuse_task(task, "V-MPO")
+        gen = None if deterministic else policy_rng(rng)
         state: dict[str, Any] = {}
 
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
-            if first.all():
-                state["core"] = self.agent.initial_core_state(len(obs))
-            a, state["core"] = self.agent.act(obs, state["core"], first, rng,
+            if first.all() or state.get("n") != len(obs):
+                state["core"], state["n"] = self.agent.initial_core_state(len(obs)), len(obs)
+            a, state["core"] = self.agent.act(obs, state["core"], first, gen,
                                               deterministic=deterministic, behaviour=False)
             return a
 
@@ -307,7 +313,7 @@ class VMPOTrainer:
             return self.evaluate_instruction()
         assert self.eval_env is not None
         n = self.config.eval_episodes
-        ep = run_episodes([self.eval_env], self._policy(None, True), n_episodes=n,
+        ep = run_episodes([self.eval_env], self.acting_policy(), n_episodes=n,
                           seeds=range(EVAL_SEED, EVAL_SEED + n))
         returns = ep.returns.tolist()
         return {"eval_return": float(np.mean(returns)), "eval_returns": returns}
@@ -329,7 +335,7 @@ class VMPOTrainer:
         from taskrl.tasks.metaworld.evaluation import eval_reset_options
 
         k = len(envs)
-        ep = run_episodes(envs, self._policy(rng, deterministic),
+        ep = run_episodes(envs, self.acting_policy(deterministic, rng),
                           seeds=range(EVAL_SEED, EVAL_SEED + k),
                           options=eval_reset_options(envs[0], k))
         return ep.records, ep.returns.tolist()
