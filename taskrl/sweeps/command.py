@@ -25,6 +25,7 @@ from taskrl.sweeps.plan import (
     parse_grid,
     plan_sweep,
     resumable_trials,
+    split_values,
 )
 
 
@@ -36,8 +37,9 @@ def add_sweep_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--seeds", type=int, default=3, help="seeds per grid point (default 3)")
     s.add_argument("--first-seed", type=int, default=0)
     s.add_argument("--grid", nargs="+", action="extend", default=[], metavar="key=v1,v2",
-                   help="config values to sweep, each key a grid axis (tuple values in "
-                   "brackets: hidden=[64,64],[128,128]); trials = product x seeds")
+                   help="config values to sweep, each key with two or more values a grid axis "
+                   "(tuple values in brackets: hidden=[64,64],[128,128]); trials = product x "
+                   "seeds; a key=value with one value is a fixed override wherever it stands")
     s.add_argument("--jobs", type=int, default=None, help="trials at once (local default: half "
                    "the cores / --cpus-per-trial; ray default: as many as the cluster fits)")
     s.add_argument("--out", default=None, help="sweep dir (default runs/PRESET-sweep-STAMP)")
@@ -53,6 +55,21 @@ def add_sweep_arguments(s: argparse.ArgumentParser) -> None:
                    "grid point in one vectorised process on this machine")
     s.add_argument("--resume", default=None, metavar="SWEEP_DIR",
                    help="continue a sweep whose driver stopped; finished trials are not rerun")
+
+
+def split_grid_tokens(items: list[str]) -> tuple[list[str], list[str]]:
+    """The ``--grid`` tokens → (axes: ``key=v1,v2,...`` with two or more values, fixed
+    overrides: ``key=value`` with one), so an override written after ``--grid`` stays an
+    override instead of silently becoming a one-point axis."""
+    axes, fixed = [], []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        values = split_values(raw) if sep and raw.strip() else []
+        if len(values) == 1:  # brackets of a tuple value dropped: hidden=[8,8] → hidden=8,8
+            fixed.append(f"{key}={values[0]}")
+        else:
+            axes.append(item)
+    return axes, fixed
 
 
 def _make_backend(name: str, args: argparse.Namespace) -> SweepBackend:
@@ -78,13 +95,15 @@ def _new_plan(args: argparse.Namespace) -> SweepPlan:
         raise TaskRLError("give a PRESET to sweep, or --resume SWEEP_DIR")
     if args.seeds < 1:
         raise TaskRLError(f"--seeds must be at least 1, got {args.seeds}")
-    grid = parse_grid(args.grid)
+    axes, fixed = split_grid_tokens(args.grid)
+    grid = parse_grid(axes)
+    overrides = [*args.overrides, *fixed]
     root = Path(args.out or f"runs/{args.preset}-sweep-{time.strftime('%Y%m%d-%H%M%S')}")
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         raise TaskRLError(f"sweep dir {root} already exists; pick another --out, or continue it "
                           f"with `taskrl sweep --resume {root}`")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    return plan_sweep(root, args.preset, args.overrides, grid, seeds,
+    return plan_sweep(root, args.preset, overrides, grid, seeds,
                       backend=args.backend or "local", vectorize=args.vectorize)
 
 

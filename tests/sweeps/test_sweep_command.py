@@ -247,3 +247,20 @@ def test_a_stop_signal_to_the_driver_checkpoints_every_trial(tmp_path: Path, ref
     assert proc.returncode == 0, proc.stderr[-3000:]
     for s in (0, 1):
         assert comparable(out / f"seed{s}") == comparable(references / f"seed{s}"), s
+
+
+def test_one_valued_items_after_grid_are_fixed_overrides(tmp_path: Path) -> None:
+    """`--grid relabeler=none,air total_steps=100 hidden=[8,8]`: one axis; the one-valued
+    items are overrides of every trial, not axes (they used to join the grid silently)."""
+    from taskrl.cli import build_parser
+    from taskrl.sweeps.command import _new_plan, split_grid_tokens
+
+    assert split_grid_tokens(["lr=1e-3,3e-4", "total_steps=100", "hidden=[8,8]"]) == (
+        ["lr=1e-3,3e-4"], ["total_steps=100", "hidden=8,8"])
+    args = build_parser().parse_args(
+        ["sweep", "quickstart", "--seeds", "1", "--grid", "relabeler=none,air",
+         "total_steps=100", "hidden=[8,8]", "--out", str(tmp_path / "s")])
+    plan = _new_plan(args)
+    assert plan.grid == {"relabeler": ["none", "air"]}
+    assert [t.name for t in plan.trials] == ["relabeler=none_seed0", "relabeler=air_seed0"]
+    assert all({"total_steps=100", "hidden=8,8"} <= set(t.overrides) for t in plan.trials)
