@@ -146,20 +146,21 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
 
     def validate(self) -> GHConfig:
         from taskrl.registry import AGENTS, RELABELERS
-        from taskrl.tasks.registry import check_env_name, is_registered, relabelable
+        from taskrl.tasks.registry import check_env_name, family_alias, is_registered, relabelable
 
         super().validate()
         check_env_name(self.env)
+        env = family_alias(self.env)  # FetchReach-v4 → FetchReachGoal
         if self.agent not in AGENTS:
             raise TaskRLError(f"agent={self.agent!r} is unknown; valid: {', '.join(AGENTS)}")
         if self.relabeler not in RELABELERS:
             raise TaskRLError(
                 f"relabeler={self.relabeler!r} is unknown; valid: {', '.join(RELABELERS)}"
             )
-        if is_registered(self.env) and not relabelable(self.env):
+        if is_registered(env) and not relabelable(env):
             raise TaskRLError(f"env={self.env!r} has no batched task reward, so the hindsight "
                               "trainer cannot use it (taskrl list: relabelable families)")
-        if not is_registered(self.env) and self.relabeler != "none":
+        if not is_registered(env) and self.relabeler != "none":
             raise TaskRLError(f"env={self.env!r} is a gymnasium env (one task, its own reward): "
                               "only relabeler=none applies")
         if self.rlkit_init and self.torch_init:

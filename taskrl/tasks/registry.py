@@ -5,12 +5,17 @@
 keyword arguments of the family's constructor, parsed by its type hints (``int``, ``float``,
 ``bool`` as true/false/1/0, ``str``, ``X | None`` with ``none``); one bare value sets the first
 argument (``CueRecall:10``). Gymnasium ids take ``gymnasium.make`` keywords the same way
-(``Hopper-v5:max_episode_steps=200``). An unknown name or option is a one-line error listing
-the valid ones.
+(``Hopper-v5:max_episode_steps=200``), gymnasium-robotics' ids included (imported on first
+use), and an env of the user's own package in gymnasium's ``module:EnvId`` form, imported
+before it is made (``my_pkg.envs:MyEnv-v0``, with options after a second colon:
+``my_pkg.envs:MyEnv-v0:max_episode_steps=200``; the id must end in a version, ``-vN``).
+An unknown name or option is a one-line error with the closest names.
 
 * :func:`make_env` — the env a trainer steps (PPO, HiPPO, V-MPO): a relabelable family
   becomes a :class:`~taskrl.tasks.conditioned.TaskConditionedEnv` (z ~ T per episode, z
-  appended to the observation), so point families run under PPO and V-MPO too.
+  appended to the observation), so point families run under PPO and V-MPO too; a gymnasium
+  env with ``Dict`` observations (a goal env's observation, achieved and desired goal) is
+  flattened into one vector (``gymnasium.wrappers.FlattenObservation``).
 * :func:`make_family` — a :class:`~taskrl.tasks.base.TaskFamily` for the hindsight trainer: a
   registered family, or a gymnasium id as a one-task family
   (:class:`~taskrl.tasks.conditioned.OneTaskFamily`, relabeler ``none`` only).
@@ -18,7 +23,11 @@ the valid ones.
 
 from __future__ import annotations
 
+import difflib
+import importlib
+import importlib.util
 import inspect
+import re
 import types
 import typing
 from typing import Any
@@ -29,9 +38,21 @@ from taskrl.errors import TaskRLError
 from taskrl.registry import TASK_FAMILIES
 
 
+_GYM_ID = re.compile(r"^[A-Za-z_][\w/.-]*-v\d+$")
+"""A gymnasium id with its version (``MyEnv-v0``, ``ns/MyEnv-v3``)."""
+
+ROBOTICS_ALIASES = {"FetchReach-v4": "FetchReachGoal"}
+"""gymnasium-robotics ids the hindsight trainer runs as taskrl's own task family of the same
+MDP (a task = the goal, the env's sparse reward recomputable under any goal)."""
+
+
 def split_env_name(name: str) -> tuple[str, str]:
-    """``"ML10:mode=demo"`` → ``("ML10", "mode=demo")``."""
+    """``"ML10:mode=demo"`` → ``("ML10", "mode=demo")``; gymnasium's module form keeps its
+    module: ``"pkg.envs:MyEnv-v0:k=1"`` → ``("pkg.envs:MyEnv-v0", "k=1")``."""
     base, _, rest = name.partition(":")
+    head, _, tail = rest.partition(":")
+    if base not in TASK_FAMILIES and "=" not in head and _GYM_ID.match(head):
+        return f"{base}:{head}", tail
     return base, rest
 
 
@@ -153,17 +174,51 @@ def is_registered(name: str) -> bool:
     return split_env_name(name)[0] in TASK_FAMILIES
 
 
+def _import_env_module(base: str) -> str:
+    """Import what registers ``base`` (its ``module:`` part, or gymnasium-robotics for an id
+    gymnasium does not know) and return the bare id."""
+    module, sep, env_id = base.rpartition(":")
+    if sep:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise TaskRLError(f"env {base!r}: cannot import {module!r} ({exc}); install the "
+                              "package that registers it, or fix the module path") from None
+        return env_id
+    if env_id not in gym.registry and importlib.util.find_spec("gymnasium_robotics"):
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):  # its import prints notices
+            gym.register_envs(importlib.import_module("gymnasium_robotics"))
+    return env_id
+
+
+def unknown_env_message(key: str, name: str) -> str:
+    """One line for an unknown env: the closest family names and gymnasium ids."""
+    base = split_env_name(name)[0].rpartition(":")[2]
+    pool = [*TASK_FAMILIES.names(), *gym.registry]
+    close = difflib.get_close_matches(base, pool, n=4, cutoff=0.6)
+    hint = f"did you mean {', '.join(close)}?" if close else (
+        f"valid: {', '.join(TASK_FAMILIES.names())} or a gymnasium id such as Hopper-v5")
+    return (f"{key}={name!r} is unknown; {hint} (an env of your own package: "
+            "env=my_pkg.envs:MyEnv-v0)")
+
+
 def make_gym(name: str) -> gym.Env:
     """``gymnasium.make`` of ``Id[:key=value,...]`` (keywords typed as ints/floats/bools)."""
     base, rest = split_env_name(name)
+    env_id = _import_env_module(base)
     kwargs: dict[str, Any] = {}
     for item in filter(None, rest.split(",")):
         key, _, raw = item.partition("=")
         low = raw.lower()
         kwargs[key] = (low in ("true", "yes")) if low in ("true", "false", "yes", "no") else (
             _parse_option(base, key, raw, Any))
+    if env_id not in gym.registry:
+        raise TaskRLError(unknown_env_message("env", name))
     try:
-        return gym.make(base, **kwargs)
+        return gym.make(env_id, **kwargs)
     except Exception as exc:  # gymnasium raises several types for unknown / broken ids
         raise TaskRLError(
             f"cannot make env {name!r} ({str(exc).splitlines()[0] if str(exc) else exc!r}); "
@@ -178,11 +233,8 @@ def check_env_name(name: str, key: str = "env") -> None:
     if base in TASK_FAMILIES:
         _registered_options(name)
         return
-    try:
-        gym.spec(base)
-    except Exception:  # noqa: BLE001 - gymnasium raises several error types for unknown ids
-        raise TaskRLError(f"{key}={name!r} is unknown; valid: {', '.join(TASK_FAMILIES.names())}"
-                          " or a gymnasium id such as Hopper-v5") from None
+    if _import_env_module(base) not in gym.registry:
+        raise TaskRLError(unknown_env_message(key, name))
 
 
 def make_env(name: str) -> gym.Env:
@@ -194,11 +246,25 @@ def make_env(name: str) -> gym.Env:
 
             return TaskConditionedEnv(env)
         return env
-    return make_gym(name)
+    env = make_gym(name)
+    if isinstance(env.observation_space, gym.spaces.Dict):  # e.g. a goal env's obs + goals
+        env = gym.wrappers.FlattenObservation(env)
+    return env
+
+
+def family_alias(name: str) -> str:
+    """``name`` with a :data:`ROBOTICS_ALIASES` id replaced by its family (options kept)."""
+    base, rest = split_env_name(name)
+    if base in ROBOTICS_ALIASES:
+        return ROBOTICS_ALIASES[base] + (f":{rest}" if rest else "")
+    return name
 
 
 def make_family(name: str) -> Any:
-    """A :class:`~taskrl.tasks.base.TaskFamily` for the hindsight trainer (module docstring)."""
+    """A :class:`~taskrl.tasks.base.TaskFamily` for the hindsight trainer (module docstring);
+    a gymnasium-robotics id of :data:`ROBOTICS_ALIASES` is its taskrl family (``FetchReach-v4``
+    → ``FetchReachGoal``, options passed on)."""
+    name = family_alias(name)
     if is_registered(name):
         base = split_env_name(name)[0]
         if not TASK_FAMILIES.get(base).trait("relabelable", False):
@@ -213,5 +279,6 @@ def make_family(name: str) -> Any:
 
 def relabelable(name: str) -> bool:
     """Whether ``name`` is a family whose reward can be recomputed under another task."""
+    name = family_alias(name)
     return is_registered(name) and bool(
         TASK_FAMILIES.get(split_env_name(name)[0]).trait("relabelable", False))

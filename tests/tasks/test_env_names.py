@@ -110,3 +110,65 @@ def test_point_family_trains_under_ppo(tmp_path) -> None:
                   policy_hidden=(8,), value_hidden=(8,)).validate()
     result = Run.create(cfg, tmp_path / "ppo").train(progress=False)
     assert result.env_steps == 80 and np.isfinite(result.final_eval_return)
+
+
+# ---- a user's own package (gymnasium's module:EnvId), gymnasium-robotics ids, close names ----
+def test_module_form_imports_the_users_package_and_takes_options(tmp_path, monkeypatch) -> None:
+    """`my_envs_pkg:Pendulum2-v0:max_episode_steps=7`: the module is imported (it registers
+    the id), the options after the second colon reach gymnasium.make."""
+    import gymnasium as gym
+
+    from taskrl.tasks.registry import check_env_name, make_env, split_env_name
+
+    pkg = tmp_path / "my_envs_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        "import gymnasium as gym\n"
+        "if 'Pendulum2-v0' not in gym.registry:\n"
+        "    gym.register('Pendulum2-v0', entry_point="
+        "'gymnasium.envs.classic_control:PendulumEnv', max_episode_steps=200)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = "my_envs_pkg:Pendulum2-v0:max_episode_steps=7"
+    assert split_env_name(name) == ("my_envs_pkg:Pendulum2-v0", "max_episode_steps=7")
+    assert split_env_name("CueRecall:10") == ("CueRecall", "10")  # a family's bare option
+    check_env_name(name)
+    env = make_env(name)
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        steps += 1
+        if any(env.step(env.action_space.sample())[2:4]):
+            break
+    assert steps == 7 and "Pendulum2-v0" in gym.registry
+    with pytest.raises(TaskRLError, match="cannot import 'no_such_pkg_x.envs'"):
+        check_env_name("no_such_pkg_x.envs:Foo-v0")
+
+
+def test_unknown_ids_name_the_closest_ones() -> None:
+    from taskrl.tasks.registry import check_env_name
+
+    with pytest.raises(TaskRLError, match=r"env='Hoper-v5' is unknown; did you mean Hopper-v5"):
+        check_env_name("Hoper-v5")
+    with pytest.raises(TaskRLError, match="did you mean PointReacher"):
+        check_env_name("PointReacer")
+
+
+def test_gymnasium_robotics_ids_run_under_every_trainer() -> None:
+    """FetchReach-v4: the hindsight trainer gets taskrl's FetchReachGoal (the same MDP, its
+    goal the task, so HER / AIR apply); PPO / V-MPO get the env with its Dict observation
+    flattened."""
+    pytest.importorskip("gymnasium_robotics")
+    from dataclasses import replace
+
+    from taskrl.config import GHConfig
+    from taskrl.tasks.fetch import FetchReachGoal
+    from taskrl.tasks.registry import make_env, make_family
+
+    fam = make_family("FetchReach-v4:horizon=20")
+    assert isinstance(fam, FetchReachGoal) and fam.horizon == 20
+    replace(GHConfig(), env="FetchReach-v4", relabeler="her").validate()
+    env = make_env("FetchReach-v4")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (16,)  # achieved goal 3 + desired goal 3 + observation 10
+    fam.close()
+    env.close()
