@@ -7,6 +7,8 @@ Pairs (learner vs peer, env, default env-step budget):
     sac-halfcheetah        taskrl SAC   vs Stable-Baselines3 SAC   HalfCheetah-v5        100k
     vmpo-invertedpendulum  taskrl V-MPO vs taskrl PPO              InvertedPendulum-v5   100k
     vmpo-hopper            taskrl V-MPO vs taskrl PPO              Hopper-v5             500k
+    ppo-cartpole           taskrl PPO   vs Stable-Baselines3 PPO   CartPole-v1           100k
+    ppo-acrobot            taskrl PPO   vs Stable-Baselines3 PPO   Acrobot-v1            300k
 
 Every run is a trial on a sweep backend (``taskrl.sweeps``, ``--jobs`` at a time); a learner's
 run and its peer's run of the same seed are queued next to each other, so they share the
@@ -98,6 +100,8 @@ PAIRS = {p.name: p for p in (
     Pair("vmpo-invertedpendulum", "InvertedPendulum-v5", "vmpo-invertedpendulum",
          "ppo-invertedpendulum", 100_000),
     Pair("vmpo-hopper", "Hopper-v5", "vmpo-hopper", "ppo-hopper", 500_000),
+    Pair("ppo-cartpole", "CartPole-v1", "ppo-cartpole", "sb3-ppo", 100_000),
+    Pair("ppo-acrobot", "Acrobot-v1", "ppo-acrobot", "sb3-ppo", 300_000),
 )}
 
 

@@ -106,3 +106,25 @@ def tanh_gaussian_log_prob(a: jax.Array, mean: jax.Array, log_std: jax.Array,
     ``logdet_eps`` as in :func:`tanh_log_det_jacobian`."""
     u = jnp.arctanh(jnp.clip(a, -1.0 + eps, 1.0 - eps))
     return gaussian_log_prob(u, mean, log_std) - tanh_log_det_jacobian(u, logdet_eps)
+
+
+# ---- categorical (discrete actions: PPO and V-MPO on Discrete spaces) --------------------------
+def categorical_log_prob(actions: jax.Array, logits: jax.Array) -> jax.Array:
+    """log π(a) = log softmax(logits)[a]; ``actions (...)`` integer-valued (any dtype),
+    ``logits (..., n) → (...)``."""
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    idx = actions.astype(jnp.int32)[..., None]
+    return jnp.take_along_axis(logp, idx, axis=-1)[..., 0]
+
+
+def categorical_entropy(logits: jax.Array) -> jax.Array:
+    """H[π] = −Σ_k π_k log π_k; ``(..., n) → (...)``."""
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    return -jnp.sum(jnp.exp(logp) * logp, axis=-1)
+
+
+def categorical_kl(logits_p: jax.Array, logits_q: jax.Array) -> jax.Array:
+    """KL(p ‖ q) = Σ_k p_k (log p_k − log q_k); ``(..., n) → (...)``."""
+    logp = jax.nn.log_softmax(logits_p, axis=-1)
+    logq = jax.nn.log_softmax(logits_q, axis=-1)
+    return jnp.sum(jnp.exp(logp) * (logp - logq), axis=-1)

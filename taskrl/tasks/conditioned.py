@@ -63,7 +63,9 @@ class OneTaskFamily(TaskFamily):
     def __init__(self, env: gym.Env, name: str = "") -> None:
         self.env, self.name = env, name or str(env.spec.id if env.spec else env)
         if not isinstance(env.action_space, gym.spaces.Box):
-            raise TaskRLError(f"{self.name}: the hindsight trainer needs a Box action space")
+            raise TaskRLError(f"{self.name} has the action space {env.action_space}: SAC and TD3 "
+                              "act in continuous (Box) spaces; train it with PPO or V-MPO "
+                              "(e.g. `taskrl train ppo-hopper env=...`)")
         self.observation_space = env.observation_space
         # Agents act in [-1, 1] (tanh policies): rescaled to the env's bounds in step().
         self._low, self._high = env.action_space.low, env.action_space.high

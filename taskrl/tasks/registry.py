@@ -15,7 +15,9 @@ An unknown name or option is a one-line error with the closest names.
   becomes a :class:`~taskrl.tasks.conditioned.TaskConditionedEnv` (z ~ T per episode, z
   appended to the observation), so point families run under PPO and V-MPO too; a gymnasium
   env with ``Dict`` observations (a goal env's observation, achieved and desired goal) is
-  flattened into one vector (``gymnasium.wrappers.FlattenObservation``).
+  flattened into one vector (``gymnasium.wrappers.FlattenObservation``), a ``Discrete``
+  action space becomes a one-index :class:`~taskrl.tasks.discrete.DiscreteBox`
+  (:class:`~taskrl.tasks.discrete.DiscreteActions`) for the categorical policies.
 * :func:`make_family` — a :class:`~taskrl.tasks.base.TaskFamily` for the hindsight trainer: a
   registered family, or a gymnasium id as a one-task family
   (:class:`~taskrl.tasks.conditioned.OneTaskFamily`, relabeler ``none`` only).
@@ -188,8 +190,11 @@ def _import_env_module(base: str) -> str:
     if env_id not in gym.registry and importlib.util.find_spec("gymnasium_robotics"):
         import contextlib
         import io
+        import warnings
 
-        with contextlib.redirect_stdout(io.StringIO()):  # its import prints notices
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(
+                io.StringIO()), warnings.catch_warnings():  # its import prints notices
+            warnings.simplefilter("ignore")
             gym.register_envs(importlib.import_module("gymnasium_robotics"))
     return env_id
 
@@ -249,6 +254,10 @@ def make_env(name: str) -> gym.Env:
     env = make_gym(name)
     if isinstance(env.observation_space, gym.spaces.Dict):  # e.g. a goal env's obs + goals
         env = gym.wrappers.FlattenObservation(env)
+    if isinstance(env.action_space, gym.spaces.Discrete):  # PPO / V-MPO categorical policies
+        from taskrl.tasks.discrete import DiscreteActions
+
+        env = DiscreteActions(env)
     return env
 
 

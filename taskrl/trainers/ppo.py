@@ -20,6 +20,7 @@ from taskrl.config import PPOConfig, section
 from taskrl.errors import TaskRLError
 from taskrl.rollout.episodes import EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import ActionRepeat, SharedMemorySampler
+from taskrl.tasks.discrete import discrete_actions
 from taskrl.tasks.registry import make_env
 from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.trainers.on_policy import OnPolicyTrainer, time_limit_fields
@@ -39,11 +40,12 @@ class PPOTrainer(OnPolicyTrainer):
         self.eval_env = wrap(make_env(cfg.env))
         space = self.eval_env.action_space
         if not isinstance(space, gym.spaces.Box):
-            raise TaskRLError(f"PPO here needs a Box action space, {cfg.env} has {space}")
+            raise TaskRLError(f"PPO here needs a Box or Discrete action space, {cfg.env} has "
+                              f"{space}")
         self.act_low, self.act_high = space.low, space.high
         obs_dim = int(np.prod(self.eval_env.observation_space.shape))
         self.agent = PPOAgent(obs_dim, space.shape[0], section(cfg, PPOHyperparams),
-                              seed=cfg.seed)
+                              seed=cfg.seed, n_actions=discrete_actions(space))
         self.rng = np.random.default_rng(cfg.seed)
         # Env i starts from seed `seed * 10_000 + i` whatever the worker count.
         self.sampler = SharedMemorySampler(cfg.env, cfg.n_envs, n_workers=cfg.sampler_workers,

@@ -25,14 +25,19 @@ from taskrl.agents.onpolicy import (
 from taskrl.agents.ppo.hyperparams import PPOHyperparams
 from taskrl.agents.ppo.losses import (
     clipped_surrogate_loss,
-    entropy_bonus,
     gae,
     normalize_advantages,
     value_loss,
 )
-from taskrl.agents.ppo.networks import GaussianPolicy, ValueNet
+from taskrl.agents.ppo.networks import CategoricalPolicy, GaussianPolicy, ValueNet
 from taskrl.agents.state import jit_init, shared_functions, state_from_leaves, state_to_leaves
-from taskrl.distributions import gaussian_entropy, gaussian_log_prob, gaussian_log_prob_from_noise
+from taskrl.distributions import (
+    categorical_entropy,
+    categorical_log_prob,
+    gaussian_entropy,
+    gaussian_log_prob,
+    gaussian_log_prob_from_noise,
+)
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 
 
@@ -58,18 +63,30 @@ class PPOAgent:
     the reward becomes r_t + γ V(final_obs_t) with the value parameters the update starts
     from, and ``dones`` stays 1 (:func:`taskrl.agents.onpolicy.bootstrap_truncated_rewards`).
     Without them a time limit is a termination (the old behaviour).
+
+    With ``n_actions`` the policy is categorical over that many actions (a Discrete space):
+    ``actions (T, N, 1)`` hold the action index as a float, the entropy and log-likelihood are
+    the categorical ones and :meth:`act_deterministic` is the argmax.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hp: PPOHyperparams, seed: int) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hp: PPOHyperparams, seed: int,
+                 n_actions: int | None = None) -> None:
         self.obs_dim, self.act_dim, self.hp = obs_dim, act_dim, hp
-        self.policy = GaussianPolicy(hp.policy_hidden, act_dim, hp.init_log_std, hp.ortho_init)
+        self.n_actions = n_actions
+        if n_actions is not None:
+            if act_dim != 1:
+                raise ValueError("a categorical policy acts with one action index (act_dim 1)")
+            self.policy = CategoricalPolicy(hp.policy_hidden, n_actions, hp.ortho_init)
+        else:
+            self.policy = GaussianPolicy(hp.policy_hidden, act_dim, hp.init_log_std,
+                                         hp.ortho_init)
         self.value_net = ValueNet(hp.value_hidden, hp.ortho_init)
         opt = optax.adam(hp.lr, eps=hp.adam_eps)
         if hp.max_grad_norm is not None:
             opt = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), opt)
         self.opt = opt
         init, self._forward, self._update = shared_functions(
-            self, (obs_dim, act_dim, hp), lambda t: (
+            self, (obs_dim, act_dim, hp, n_actions), lambda t: (
                 jit_init(t._init_state), jax.jit(t._forward_impl), jax.jit(t._update_impl)))
         self.state = init(seed)
 
@@ -97,23 +114,36 @@ class PPOAgent:
 
     def _forward_impl(self, state: PPOState, obs: jax.Array):
         x = self._norm(state.obs_norm, obs)
-        mean, log_std = self.policy.apply(state.policy, x)
-        return mean, log_std, self.value_net.apply(state.value, x)
+        out = self.policy.apply(state.policy, x)
+        if self.n_actions is not None:  # (logits, log-probabilities)
+            out = (out, jax.nn.log_softmax(out, axis=-1))
+        return (*out, self.value_net.apply(state.value, x))
 
     def act(
         self, obs: np.ndarray, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """a ~ π(·|s) for ``obs (N, obs_dim)``: returns ``actions (N, act_dim)``,
         ``log_probs (N,)`` = log π(a|s) and ``values (N,)`` = V(s) (all float32)."""
-        mean, log_std, values = (np.asarray(x) for x in self._forward(self.state, obs))
+        first, second, values = (np.asarray(x) for x in self._forward(self.state, obs))
+        if self.n_actions is not None:  # inverse-CDF draw from π = exp(log-probabilities)
+            cdf = np.cumsum(np.exp(second.astype(np.float64)), axis=-1)
+            u = rng.random((len(cdf), 1)) * cdf[:, -1:]
+            idx = np.minimum((cdf < u).sum(axis=-1), self.n_actions - 1)
+            log_probs = np.take_along_axis(second, idx[:, None], axis=-1)[:, 0]
+            return (idx[:, None].astype(np.float32), log_probs.astype(np.float32),
+                    values.astype(np.float32))
+        mean, log_std = first, second
         eps = rng.standard_normal(mean.shape)
         actions = (mean + np.exp(log_std) * eps).astype(np.float32)
         log_probs = gaussian_log_prob_from_noise(eps, log_std)
         return actions, log_probs.astype(np.float32), values.astype(np.float32)
 
     def act_deterministic(self, obs: np.ndarray) -> np.ndarray:
-        """The policy mean μ(s), ``(N, act_dim)``."""
-        return np.asarray(self._forward(self.state, obs)[0])
+        """The policy mean μ(s) (categorical: the most probable action), ``(N, act_dim)``."""
+        out = np.asarray(self._forward(self.state, obs)[0])
+        if self.n_actions is not None:
+            return np.argmax(out, axis=-1)[:, None].astype(np.float32)
+        return out
 
     def value(self, obs: np.ndarray) -> np.ndarray:
         """V(s), ``(N,)``."""
@@ -153,17 +183,23 @@ class PPOAgent:
 
         def loss_fn(params, batch):
             policy, value = params
-            mean, log_std = self.policy.apply(policy, batch["obs"])
-            logp = gaussian_log_prob(batch["actions"], mean, log_std)
+            if self.n_actions is not None:
+                logits = self.policy.apply(policy, batch["obs"])
+                logp = categorical_log_prob(batch["actions"][..., 0], logits)
+                entropy = categorical_entropy(logits)
+            else:
+                mean, log_std = self.policy.apply(policy, batch["obs"])
+                logp = gaussian_log_prob(batch["actions"], mean, log_std)
+                entropy = gaussian_entropy(log_std)
             adv = (normalize_advantages(batch["adv"], hp.scale_advantages)
                    if hp.minibatch_advantage_norm else batch["adv"])
             pi_loss, info = clipped_surrogate_loss(logp, batch["log_probs"], adv, hp.clip_eps)
             v = self.value_net.apply(value, batch["obs"])
             v_loss = value_loss(v, batch["values"], batch["targets"], hp.value_clip)
-            ent_loss = entropy_bonus(log_std, hp.entropy_coef)
+            ent_loss = -hp.entropy_coef * jnp.mean(entropy)
             loss = pi_loss + hp.value_coef * v_loss + ent_loss
             info = {**info, "policy_loss": pi_loss, "value_loss": v_loss,
-                    "entropy": jnp.mean(gaussian_entropy(log_std)), "loss": loss}
+                    "entropy": jnp.mean(entropy), "loss": loss}
             return loss, info
 
         key, k_epochs = jax.random.split(state.key)
@@ -171,10 +207,9 @@ class PPOAgent:
             loss_fn, self.opt, (state.policy, state.value), state.opt_state, flat, k_epochs,
             hp.n_epochs, n_mb)
         metrics = jax.tree_util.tree_map(jnp.mean, info)
-        metrics.update({
-            "adv_mean_raw": jnp.mean(adv), "target_mean": jnp.mean(targets),
-            "std_mean": jnp.mean(jnp.exp(params[0]["params"]["log_std"])),
-        })
+        metrics.update({"adv_mean_raw": jnp.mean(adv), "target_mean": jnp.mean(targets)})
+        if self.n_actions is None:
+            metrics["std_mean"] = jnp.mean(jnp.exp(params[0]["params"]["log_std"]))
         new_state = PPOState(
             policy=params[0], value=params[1], opt_state=opt_state,
             obs_norm=update_obs_norm(state.obs_norm, obs), key=key,

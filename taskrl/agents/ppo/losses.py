@@ -12,7 +12,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from taskrl.distributions import gaussian_entropy
 
 sg = jax.lax.stop_gradient
 
@@ -86,8 +85,3 @@ def value_loss(
         clipped = old_values + jnp.clip(values - old_values, -clip_eps, clip_eps)
         err = jnp.maximum(err, (clipped - targets) ** 2)
     return 0.5 * jnp.mean(err)
-
-
-def entropy_bonus(log_std: jax.Array, coef: float) -> jax.Array:
-    """−c_H · E[H[π(·|s)]]: the entropy term of the loss (minimised, so more entropy lowers it)."""
-    return -coef * jnp.mean(gaussian_entropy(log_std))

@@ -1,5 +1,6 @@
 """PPO networks (rllab style, as in the HiPPO originals): a Gaussian MLP policy with a
-state-independent log-std (initial std 1) and a value MLP, both with tanh hidden layers.
+state-independent log-std (initial std 1) and a value MLP, both with tanh hidden layers; a
+categorical policy (logits) for Discrete action spaces.
 
 With ``ortho_init`` the dense layers get SB3's / CleanRL's orthogonal initialisation (gain √2
 on the hidden layers, 0.01 on the policy mean, 1 on the value output, zero biases; Andrychowicz
@@ -53,6 +54,19 @@ class GaussianPolicy(nn.Module):
             "log_std", nn.initializers.constant(self.init_log_std), (self.act_dim,)
         )
         return mean, jnp.broadcast_to(log_std, mean.shape)
+
+
+class CategoricalPolicy(nn.Module):
+    """``obs (..., d)`` → logits ``(..., n_actions)`` of a categorical policy over a Discrete
+    action space (output gain 0.01 with ``ortho_init``: a near-uniform start, as SB3's)."""
+
+    hidden: Sequence[int]
+    n_actions: int
+    ortho_init: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return _mlp(self.hidden, self.n_actions, self.ortho_init, 0.01)(obs)
 
 
 class ValueNet(nn.Module):
