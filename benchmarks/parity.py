@@ -9,6 +9,8 @@ Pairs (learner vs peer, env, default env-step budget):
     vmpo-hopper            taskrl V-MPO vs taskrl PPO              Hopper-v5             500k
     ppo-cartpole           taskrl PPO   vs Stable-Baselines3 PPO   CartPole-v1           100k
     ppo-acrobot            taskrl PPO   vs Stable-Baselines3 PPO   Acrobot-v1            300k
+    vmpo-cartpole          taskrl V-MPO vs taskrl PPO              CartPole-v1           100k
+    vmpo-acrobot           taskrl V-MPO vs taskrl PPO              Acrobot-v1            300k
 
 Every run is a trial on a sweep backend (``taskrl.sweeps``, ``--jobs`` at a time); a learner's
 run and its peer's run of the same seed are queued next to each other, so they share the
@@ -102,6 +104,8 @@ PAIRS = {p.name: p for p in (
     Pair("vmpo-hopper", "Hopper-v5", "vmpo-hopper", "ppo-hopper", 500_000),
     Pair("ppo-cartpole", "CartPole-v1", "ppo-cartpole", "sb3-ppo", 100_000),
     Pair("ppo-acrobot", "Acrobot-v1", "ppo-acrobot", "sb3-ppo", 300_000),
+    Pair("vmpo-cartpole", "CartPole-v1", "vmpo-cartpole", "ppo-cartpole", 100_000),
+    Pair("vmpo-acrobot", "Acrobot-v1", "vmpo-acrobot", "ppo-acrobot", 300_000),
 )}
 
 

@@ -30,6 +30,9 @@ GYM = VMPOConfig(
 _ENVS: dict[str, tuple[str, int, int]] = {
     "vmpo-invertedpendulum": ("InvertedPendulum-v5", 100_000, 10_000),
     "vmpo-hopper": ("Hopper-v5", 1_000_000, 20_000),
+    # Discrete actions: a categorical policy with one KL bound (ε_αμ; Song et al. 2019)
+    "vmpo-cartpole": ("CartPole-v1", 100_000, 5_000),
+    "vmpo-acrobot": ("Acrobot-v1", 300_000, 15_000),
 }
 
 

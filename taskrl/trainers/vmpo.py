@@ -61,6 +61,7 @@ from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.rollout.vector import StepResult
 from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.tasks.base import task_structure
+from taskrl.tasks.discrete import discrete_actions
 from taskrl.tasks.registry import make_env, with_env_option
 
 __all__ = ["EVAL_SEED", "VMPOTrainer"]
@@ -89,7 +90,9 @@ class VMPOTrainer:
         self.num_tasks = self.structure.num_tasks
         space = probe.action_space
         if not isinstance(space, gym.spaces.Box):
-            raise TaskRLError(f"V-MPO here needs a continuous (Box) action space, {cfg.env} has {space}")
+            raise TaskRLError(f"V-MPO here needs a Box or Discrete action space, {cfg.env} has "
+                              f"{space}")
+        n_actions = discrete_actions(space)  # a categorical policy (DiscreteBox of make_env)
         self.act_low, self.act_high = space.low, space.high
         obs_dim = probe.observation_space.shape[0]
         act_dim = space.shape[0]
@@ -98,7 +101,7 @@ class VMPOTrainer:
         net = VMPONetwork(act_dim, cfg.core, _core_kwargs(cfg), num_tasks=head_tasks,
                           tanh_mean=cfg.tanh_mean, std_offset=offset,
                           state_dependent_std=cfg.state_dependent_std,
-                          separate_value_torso=cfg.separate_value_torso)
+                          separate_value_torso=cfg.separate_value_torso, n_actions=n_actions)
         self.agent = VMPOAgent(obs_dim, act_dim, net, section(cfg, VMPOHyperparams), seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         core_state = self.agent.initial_core_state(cfg.n_envs)

@@ -86,3 +86,24 @@ def test_off_policy_agents_refuse_a_discrete_space_in_one_line():
     with pytest.raises(TaskRLError, match="SAC and TD3 act in continuous") as err:
         HindsightTrainer(cfg)
     assert "\n" not in str(err.value)
+
+
+def test_vmpo_solves_cartpole_with_a_categorical_policy():
+    """vmpo-invertedpendulum's settings on CartPole-v1, 20k env steps: the argmax policy holds
+    the pole for the 195-step threshold (one KL bound, Song et al. 2019)."""
+    from dataclasses import replace
+
+    from taskrl.presets import get_preset
+    from taskrl.trainers.vmpo import VMPOTrainer
+
+    cfg = replace(get_preset("vmpo-invertedpendulum"), env="CartPole-v1",
+                  total_steps=20_000).validate()
+    trainer = VMPOTrainer(cfg)
+    try:
+        while trainer.env_steps < cfg.total_steps:
+            metrics = trainer.train_loop()
+        result = trainer.evaluate()
+    finally:
+        trainer.close()
+    assert metrics["kl_cov"] == 0.0 and "policy_entropy" in metrics
+    assert result["eval_return"] >= 195, result

@@ -203,3 +203,43 @@ def test_popart_update_equals_rlax():
                                    state_r.scale[ids] * x + state_r.shift[ids], rtol=1e-5,
                                    atol=1e-4)
     assert float(state_r.shift[0]) > 1.0  # the statistics really moved
+
+
+# ---- the categorical policy (Song et al. 2019's one KL bound, discrete actions) ----------------
+@pytest.mark.parametrize("seed", [0, 1])
+def test_categorical_vmpo_loss_and_gradients_equal_rlax(seed):
+    """rlax.vmpo_loss with one KL constraint, KL(π_old ‖ π) of distrax Categoricals, against
+    our vmpo_categorical_loss: values and gradients in the multipliers and the logits."""
+    from taskrl.agents.vmpo.losses import vmpo_categorical_loss
+
+    rng = np.random.default_rng(10 + seed)
+    n = 4
+    logits = jnp.asarray(rng.normal(size=(B, T, n)), jnp.float32)
+    logits_old = jnp.asarray(rng.normal(size=(B, T, n)), jnp.float32)
+    actions = jnp.asarray(rng.integers(0, n, (B, T)), jnp.int32)
+    values = jnp.asarray(rng.normal(size=(B, T)), jnp.float32)
+    returns = jnp.asarray(2.0 * rng.normal(size=(B, T)), jnp.float32)
+    mult = VMPOMultipliers(*(jnp.float32(x) for x in rng.normal(size=3) * 0.5))
+
+    def ours_fn(m, lg):
+        loss, info = vmpo_categorical_loss(m, lg, logits_old, actions, values, returns,
+                                           eps_eta=0.01, eps_alpha=0.005)
+        return loss - info["value_loss"], info
+
+    def theirs_fn(m, lg):
+        pi = distrax.Categorical(logits=lg)
+        old = distrax.Categorical(logits=jax.lax.stop_gradient(logits_old))
+        loss, _ = rlax.vmpo_loss(
+            pi.log_prob(actions), jax.lax.stop_gradient(returns - values),
+            temperature_constraint=rlax.LagrangePenalty(m.eta, 0.01),
+            kl_constraints=[(old.kl_divergence(pi), rlax.LagrangePenalty(m.alpha_mu, 0.005))],
+            projection_operator=positive, top_k_fraction=0.5)
+        return jnp.mean(loss), None
+
+    (l_ours, info), g_ours = jax.value_and_grad(ours_fn, argnums=(0, 1), has_aux=True)(mult, logits)
+    (l_rlax, _), g_rlax = jax.value_and_grad(theirs_fn, argnums=(0, 1), has_aux=True)(mult, logits)
+    np.testing.assert_allclose(l_ours, l_rlax, rtol=1e-5, atol=1e-6)
+    for a, b in zip(jax.tree.leaves(g_ours), jax.tree.leaves(g_rlax), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    assert float(g_ours[0].alpha_sigma) == 0.0 and abs(float(g_ours[0].alpha_mu)) > 0
+    assert float(info["kl_cov"]) == 0.0 and float(info["kl_mean"]) > 0

@@ -38,6 +38,7 @@ from taskrl.agents.vmpo.losses import (
     gae_returns,
     init_multipliers,
     nstep_returns,
+    vmpo_categorical_loss,
     vmpo_loss,
 )
 from taskrl.agents.vmpo.networks import VMPONetwork
@@ -147,6 +148,15 @@ class VMPOAgent:
             params = self.state.target_params if behaviour else self.state.params
         mean, std, core_state = self._step(params, self.state.obs_norm, obs, core_state, reset)
         mean = np.asarray(mean)
+        if self.net.n_actions is not None:  # (logits, log-probabilities): an action index
+            if deterministic:
+                return np.argmax(mean, axis=-1)[:, None].astype(np.float32), core_state
+            if rng is None:
+                raise ValueError("stochastic act() needs a numpy Generator")
+            cdf = np.cumsum(np.exp(np.asarray(std, np.float64)), axis=-1)
+            idx = np.minimum((cdf < rng.random((len(cdf), 1)) * cdf[:, -1:]).sum(axis=-1),
+                             self.net.n_actions - 1)
+            return idx[:, None].astype(np.float32), core_state
         if deterministic:
             return mean, core_state
         if rng is None:
@@ -235,6 +245,11 @@ class VMPOAgent:
         def loss_of_outputs(mean, std, vn, mult):
             vn = select_task(vn, task_ids)[:, :n]
             adv = target_norm - sg(vn)
+            if self.net.n_actions is not None:  # mean: the logits (the one KL bound ε_αμ)
+                return vmpo_categorical_loss(
+                    mult, mean[:, :n], mean_old, actions[..., 0], vn, target_norm,
+                    eps_eta=s.eps_eta, eps_alpha=s.eps_alpha_mu, top_fraction=s.top_fraction,
+                    adv=adv)
             return vmpo_loss(
                 mult, mean[:, :n], std[:, :n], mean_old, std_old, actions, vn, target_norm,
                 eps_eta=s.eps_eta, eps_alpha_mu=s.eps_alpha_mu, eps_alpha_sigma=s.eps_alpha_sigma,

@@ -300,3 +300,46 @@ def vmpo_loss(
         "e_step_ess": 1.0 / jnp.maximum(jnp.sum(psi**2), 1e-30),
     }
     return loss, info
+
+
+def vmpo_categorical_loss(
+    multipliers: VMPOMultipliers, logits: jax.Array, logits_old: jax.Array, actions: jax.Array,
+    values: jax.Array, returns: jax.Array, mask: jax.Array | None = None, *,
+    eps_eta: float = EPS_ETA, eps_alpha: float = EPS_ALPHA_MU, top_fraction: float = 0.5,
+    adv: jax.Array | None = None,
+) -> tuple[jax.Array, dict[str, Any]]:
+    """V-MPO for a categorical policy (Song et al. 2019, §4.2 and their discrete experiments):
+    L = L_V + L_π + L_η + L_α, with thesis 003 Eq. 2.4-2.8 and 2.12 unchanged and one trust
+    region instead of the Gaussian's two: L_α = α (ε_α − sg[KL]) + sg[α] KL (thesis 003 Eq.
+    2.11's form) with KL = KL(π_old(·|s) ‖ π_θ(·|s)) over the actions.
+
+    ``logits, logits_old: (B, T, n)`` (the old ones without gradient), ``actions: (B, T)``
+    action indices; ``multipliers.alpha_mu`` is α (``alpha_sigma`` is unused and gets no
+    gradient). Returns ``(loss, info)`` with the Gaussian loss's keys (``kl_mean`` the KL,
+    ``kl_cov`` 0; ``policy_entropy`` in place of ``policy_std``)."""
+    from taskrl.distributions import categorical_entropy, categorical_kl, categorical_log_prob
+
+    logits_old = sg(logits_old)
+    eta = positive(multipliers.eta)
+    alpha = positive(multipliers.alpha_mu)
+    a = advantages(returns, values) if adv is None else sg(adv)
+    top = top_half_mask(a, mask, top_fraction)
+    psi = e_step_weights(a, eta, top)
+    l_pi = policy_loss(psi, categorical_log_prob(actions, logits))
+    l_eta = temperature_loss(eta, a, top, eps_eta)
+    kl = categorical_kl(logits_old, logits)
+    l_alpha = lagrange_loss(alpha, kl, eps_alpha, mask)
+    l_v = value_loss(values, returns, mask)
+    loss = l_v + l_pi + l_eta + l_alpha
+    zero = jnp.zeros((), loss.dtype)
+    info = {
+        "loss": loss, "value_loss": l_v, "policy_loss": l_pi, "temperature_loss": l_eta,
+        "alpha_mu_loss": l_alpha, "alpha_sigma_loss": zero,
+        "kl_mean": _masked_mean(kl, mask), "kl_cov": zero,
+        "eta": eta, "alpha_mu": alpha, "alpha_sigma": positive(multipliers.alpha_sigma),
+        "adv_mean": _masked_mean(a, mask), "top_count": jnp.sum(top),
+        "policy_entropy": _masked_mean(categorical_entropy(logits), mask),
+        "adv_std": jnp.sqrt(_masked_mean((a - _masked_mean(a, mask)) ** 2, mask)),
+        "e_step_ess": 1.0 / jnp.maximum(jnp.sum(psi**2), 1e-30),
+    }
+    return loss, info

@@ -37,14 +37,20 @@ class VMPONetwork(nn.Module):
     """Added to the std pre-activation: std = softplus(raw + offset) + 1e-4."""
     state_dependent_std: bool = True
     separate_value_torso: bool = False
+    n_actions: int | None = None
+    """A categorical policy over this many actions (a Discrete space): :meth:`heads` returns
+    (logits, log-probabilities, values) instead of (mean, std, values)."""
 
     def setup(self) -> None:
         self.core = make_core(self.core_kind, **dict(self.core_kwargs))  # type: ignore[arg-type]
         if self.separate_value_torso:
             self.v_core = make_core(self.core_kind, **dict(self.core_kwargs))  # type: ignore[arg-type]
         self.pi_hidden = nn.Dense(self.head_hidden)
-        self.pi_out = nn.Dense(2 * self.act_dim if self.state_dependent_std else self.act_dim)
-        if not self.state_dependent_std:
+        if self.n_actions is not None:
+            self.pi_out = nn.Dense(self.n_actions)
+        else:
+            self.pi_out = nn.Dense(2 * self.act_dim if self.state_dependent_std else self.act_dim)
+        if not self.state_dependent_std and self.n_actions is None:
             self.raw_std = self.param("raw_std", nn.initializers.zeros, (self.act_dim,))
         self.v_hidden = nn.Dense(self.head_hidden)
         self.v_out = PopArtHead(self.num_tasks)
@@ -57,6 +63,8 @@ class VMPONetwork(nn.Module):
         (with ``separate_value_torso`` ``h`` is ``(..., 2d)``: the policy's, then the value's)."""
         h_pi, h_v = jnp.split(h, 2, axis=-1) if self.separate_value_torso else (h, h)
         out = self.pi_out(nn.relu(self.pi_hidden(h_pi)))
+        if self.n_actions is not None:
+            return out, jax.nn.log_softmax(out, axis=-1), self.v_out(nn.relu(self.v_hidden(h_v)))
         if self.state_dependent_std:
             mean, raw_std = jnp.split(out, 2, axis=-1)
         else:
