@@ -60,17 +60,18 @@ def resolve_config(preset_or_config: str | RunConfig, **overrides: Any) -> RunCo
 
 
 def train(preset_or_config: str | RunConfig, run_dir: str | Path | None = None,
-          progress: bool = False, **overrides: Any):
+          progress: bool = False, wandb_project: str | None = None, **overrides: Any):
     """Train a new run to its ``total_steps`` and return the finished
     :class:`~taskrl.run.Run` (``run.run_dir``, ``run.config``, ``run.result``: env steps,
     final eval return, curve). ``run_dir`` default: ``runs/<preset>/seed<k>``; an existing
     non-empty one is never overwritten. A stop signal checkpoints and raises
-    :class:`~taskrl.stop.RunStopped`; :meth:`taskrl.run.Run.resume` continues."""
+    :class:`~taskrl.stop.RunStopped`; :meth:`taskrl.run.Run.resume` continues.
+    ``wandb_project``: also log to Weights & Biases (:mod:`taskrl.tracking`)."""
     from taskrl.run import Run
 
     config = resolve_config(preset_or_config, **overrides)
     run = Run.create(config, Path(run_dir) if run_dir is not None else None)
-    run.result = run.train(progress=progress)
+    run.result = run.train(progress=progress, wandb_project=wandb_project)
     return run
 
 

@@ -62,7 +62,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     config = apply_overrides(get_preset(args.preset), args.overrides)
     run = Run.create(config, Path(args.run_dir) if args.run_dir else None)
     print(f"training {config.preset} in {run.run_dir}", file=sys.stderr)
-    _announce(run.train(progress=not args.no_progress))
+    _announce(run.train(progress=not args.no_progress, wandb_project=args.wandb))
     return 0
 
 
@@ -98,7 +98,7 @@ def _cmd_resume(args: argparse.Namespace) -> int:
     run = Run.resume(Path(args.run_dir), total_steps=total_steps)
     _print_notes(run)
     print(f"resuming {run.run_dir} at env step {run.trainer.env_steps}", file=sys.stderr)
-    _announce(run.train(progress=not args.no_progress))
+    _announce(run.train(progress=not args.no_progress, wandb_project=args.wandb))
     return 0
 
 
@@ -267,6 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--run-dir", default=None,
                    help="where the run goes (default runs/<preset>/seed<k>-<date>-<time>)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--wandb", default=None, metavar="PROJECT", help="also log to Weights & "
+                   "Biases (pip install 'taskrl[wandb]'; WANDB_MODE=offline keeps it on disk; "
+                   "default $TASKRL_WANDB_PROJECT, else off)")
     t.set_defaults(fn=_cmd_train)
 
     sh = sub.add_parser("show", help="print a preset's resolved config (with key=value "
@@ -281,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("overrides", nargs="*", metavar="total_steps=N",
                    help="a new budget, at least the checkpoint's step (the only override)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--wandb", default=None, metavar="PROJECT",
+                   help="also log to Weights & Biases (the same W&B run as the first part)")
     r.set_defaults(fn=_cmd_resume)
 
     e = sub.add_parser("eval", help="evaluate a run's latest checkpoint on the fixed eval tasks")

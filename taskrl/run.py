@@ -236,8 +236,12 @@ class Run:
             self.notes.append(f"using {path.name} (env step {self.trainer.env_steps})")
 
     # ---- the schedule -----------------------------------------------------------------
-    def train(self, progress: bool = True) -> RunResult:
-        """Train until ``total_steps``; evaluate, log and checkpoint on schedule."""
+    def train(self, progress: bool = True, wandb_project: str | None = None) -> RunResult:
+        """Train until ``total_steps``; evaluate, log and checkpoint on schedule. Scalars go to
+        TensorBoard and, with a W&B project (``wandb_project`` or ``$TASKRL_WANDB_PROJECT``),
+        to Weights & Biases too (:mod:`taskrl.tracking`)."""
+        from taskrl.tracking import FanOut, WandbWriter
+        from taskrl.tracking import wandb_project as project_of
         from tensorboardX import SummaryWriter
         from tqdm import tqdm
 
@@ -248,7 +252,12 @@ class Run:
             note = budget_note(tr, cfg.total_steps)
             if note and tr.env_steps < cfg.total_steps:
                 print(f"taskrl: {note}", file=sys.stderr, flush=True)
-            writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=tr.env_steps or None)
+            project = project_of(wandb_project)
+            tracker = None if project is None else WandbWriter(self.run_dir, project,
+                                                               cfg.to_dict())
+            writer: Any = SummaryWriter(str(self.run_dir / "tb"), purge_step=tr.env_steps or None)
+            if tracker is not None:
+                writer = FanOut(writer, tracker)
             bar = tqdm(total=cfg.total_steps, initial=tr.env_steps, unit="step",
                        disable=not progress, dynamic_ncols=True, desc=cfg.preset)
             try:
