@@ -12,6 +12,7 @@ from taskrl.presets import (
     hippo_baselines,
     hippo_fig2_3,
     instructions_fig5_3,
+    ml1_instructions,
     offpolicy_gym,
     ppo_gym,
     vmpo_fig5_1,
@@ -21,7 +22,7 @@ from taskrl.presets import (
 PRESETS: dict[str, tuple[RunConfig, str]] = {
     **gh_fig3_4.presets(), **gh_mujoco.presets(), **hippo_fig2_3.presets(),
     **hippo_baselines.presets(), **vmpo_fig5_1.presets(),
-    **instructions_fig5_3.presets(), **ppo_gym.presets(), **vmpo_gym.presets(), **offpolicy_gym.presets(),
+    **instructions_fig5_3.presets(), **ml1_instructions.presets(), **ppo_gym.presets(), **vmpo_gym.presets(), **offpolicy_gym.presets(),
 }
 
 

@@ -63,6 +63,10 @@ for _name in ("ML10", "ML45"):
         _name, LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",
                            benchmark=_name),
         description=f"Meta-World {_name} instruction episodes (thesis 003 §4.2)")
+TASK_FAMILIES.register(
+    "ML1", LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",
+                       benchmark="ML1"),
+    description="Meta-World ML1 instruction episodes: one class (task=reach-v3), hidden goals")
 
 
 

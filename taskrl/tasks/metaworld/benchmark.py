@@ -1,5 +1,9 @@
-"""ML10 / ML45 train and test splits of Meta-World 3.x, one env object per task class
+"""ML1 / ML10 / ML45 train and test splits of Meta-World 3.x, one env object per task class
 (thesis 003, §5.2 and appendix C).
+
+ML1 (``load_benchmark("ML1", seed, task_class="reach-v3")``) is one class with hidden goals: 50
+train goals and 50 other test goals of the same class, one task id; its lists are built on
+first use (≈ 1 s) and cached like the others.
 
 * **Splits.** :func:`load_benchmark` wraps ``metaworld.ML10(seed)`` / ``metaworld.ML45(seed)``:
   per split the task classes (ordered as Meta-World lists them) and the ``Task`` objects, 50
@@ -59,7 +63,7 @@ __all__ = [
     "tasks_cache_path",
 ]
 
-BENCHMARKS = ("ML10", "ML45")
+BENCHMARKS = ("ML1", "ML10", "ML45")
 GOAL_SLICE = slice(36, 39)
 """The goal entries of a Meta-World observation (zeros when the goal is hidden)."""
 
@@ -101,8 +105,9 @@ class MetaWorldBenchmark:
 
     @property
     def task_names(self) -> list[str]:
-        """Train classes, then test classes; the index is the stable task id (PopArt)."""
-        return [*self.classes["train"], *self.classes["test"]]
+        """Train classes, then test classes (each once: ML1's one class is in both); the index
+        is the stable task id (PopArt)."""
+        return list(dict.fromkeys([*self.classes["train"], *self.classes["test"]]))
 
     @property
     def num_tasks(self) -> int:
@@ -221,11 +226,13 @@ def _write_tasks(path: Path, tasks: dict[str, list[Any]]) -> None:
         pass  # a read-only cache dir costs the rebuild next time, nothing else
 
 
-def _build_tasks(name: str, seed: int) -> dict[str, list[Any]]:
-    """What ``metaworld.ML10(seed)`` / ``metaworld.ML45(seed)`` builds (the slow path)."""
+def _build_tasks(name: str, seed: int, task_class: str | None = None) -> dict[str, list[Any]]:
+    """What ``metaworld.ML10(seed)`` / ``metaworld.ML45(seed)`` / ``metaworld.ML1(task_class,
+    seed)`` builds (the slow path)."""
     import metaworld
 
-    mw = getattr(metaworld, name)(seed=seed)
+    mw = (metaworld.ML1(task_class, seed=seed) if name == "ML1"
+          else getattr(metaworld, name)(seed=seed))
     return {"train": list(mw.train_tasks), "test": list(mw.test_tasks)}
 
 
@@ -244,22 +251,29 @@ def write_shipped_task_lists(seeds: Sequence[int] = (0,)) -> list[Path]:
     return written
 
 
-@functools.lru_cache(maxsize=4)
-def _metaworld_benchmark(name: str, seed: int) -> _Built:
+@functools.lru_cache(maxsize=8)
+def _metaworld_benchmark(name: str, seed: int, task_class: str | None = None) -> _Built:
     from metaworld import env_dict
 
-    split_classes = getattr(env_dict, f"{name}_V3")
-    path = tasks_cache_path(name, seed)
-    tasks = _read_tasks(path) or _read_tasks(shipped_tasks_path(name, seed))
+    if name == "ML1":
+        one = {task_class: env_dict.ALL_V3_ENVIRONMENTS[task_class]}
+        split_classes = {"train": one, "test": one}
+        key = f"ML1-{task_class}"
+    else:
+        split_classes, key = getattr(env_dict, f"{name}_V3"), name
+    path = tasks_cache_path(key, seed)
+    tasks = _read_tasks(path) or _read_tasks(shipped_tasks_path(key, seed))
     if tasks is None:
-        tasks = _build_tasks(name, seed)
+        tasks = _build_tasks(name, seed, task_class)
         _write_tasks(path, tasks)
     return _Built(dict(split_classes["train"]), dict(split_classes["test"]), tasks["train"],
                   tasks["test"])
 
 
-def load_benchmark(name: str = "ML10", seed: int = 0) -> MetaWorldBenchmark:
-    """ML10 / ML45 from Meta-World with goals drawn from ``seed`` (thesis 003, §5.2.1, §5.2.3).
+def load_benchmark(name: str = "ML10", seed: int = 0,
+                   task_class: str | None = None) -> MetaWorldBenchmark:
+    """ML10 / ML45 from Meta-World with goals drawn from ``seed`` (thesis 003, §5.2.1, §5.2.3),
+    or ML1 of ``task_class`` (one class, hidden goals: train and test goals differ).
 
     The Meta-World benchmark object (the expensive part) is cached per ``(name, seed)``; each
     call returns a new :class:`MetaWorldBenchmark` with its own env instances, so two
@@ -267,7 +281,15 @@ def load_benchmark(name: str = "ML10", seed: int = 0) -> MetaWorldBenchmark:
     """
     if name not in BENCHMARKS:
         raise TaskRLError(f"unknown Meta-World benchmark {name!r}; choose from {BENCHMARKS}")
-    mw = _metaworld_benchmark(name, int(seed))
+    if name == "ML1":
+        from metaworld import env_dict
+
+        valid = list(env_dict.ALL_V3_ENVIRONMENTS)
+        if task_class not in valid:
+            raise TaskRLError(f"ML1 needs task=CLASS, one of Meta-World's classes (e.g. "
+                              f"ML1:task=reach-v3), got {task_class!r}; classes: "
+                              f"{', '.join(valid)}")
+    mw = _metaworld_benchmark(name, int(seed), task_class if name == "ML1" else None)
     classes: dict[Split, list[str]] = {
         "train": list(mw.train_classes),
         "test": list(mw.test_classes),

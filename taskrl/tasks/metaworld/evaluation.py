@@ -70,8 +70,10 @@ def bound_env_names(env_name: str, n_envs: int) -> list[str]:
     (V-MPO's ``bind_tasks``: each env builds one class's MuJoCo envs; the class distribution
     equals uniform sampling per episode). ``n_envs`` must be a multiple of ``C``."""
     from taskrl.errors import TaskRLError
-    from taskrl.tasks.registry import make_env, with_env_option
+    from taskrl.tasks.registry import make_env, split_env_name, with_env_option
 
+    if split_env_name(env_name)[0] == "ML1":  # one class, already named by its task option
+        return [env_name] * n_envs
     probe = make_env(with_env_option(env_name, "task", 0)).unwrapped
     n_classes = len(probe.bench.split_classes(probe.split))
     if n_envs % n_classes:

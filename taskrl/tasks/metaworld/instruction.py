@@ -89,10 +89,12 @@ _STEP_STATE_ARRAYS = ("_prev_obs", "_last_stable_obs")
 
 
 class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Instruction episodes over ML10 / ML45 (thesis 003, §4.2, Figure 4.1); see module doc.
+    """Instruction episodes over ML1 / ML10 / ML45 (thesis 003, §4.2, Figure 4.1); see module doc.
 
     Args:
-        benchmark: ``"ML10"`` | ``"ML45"``, or a :class:`MetaWorldBenchmark` to share.
+        benchmark: ``"ML10"`` | ``"ML45"`` | ``"ML1"`` (with ``task`` = its class, e.g.
+            ``reach-v3``: one class, hidden goals, the test split's goals differ), or a
+            :class:`MetaWorldBenchmark` to share.
         split: ``"train"`` | ``"test"``: the classes episodes sample from.
         mode: ``"demo"`` (§4.4) | ``"language"`` (§4.3) | ``"rewards"`` (§5.2.1 baseline).
         n_trials: trials per episode (3 in §5.2).
@@ -149,8 +151,10 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         if n_trials < 1 or action_repeat < 1 or demo_every < 1:
             raise TaskRLError("n_trials, action_repeat and demo_every must be >= 1")
         self._owns_bench = not isinstance(benchmark, MetaWorldBenchmark)
+        # ML1: ``task`` names its one class (ML1:task=reach-v3), which is also the binding
+        ml1_class = task if benchmark == "ML1" and isinstance(task, str) else None
         self.bench = (
-            load_benchmark(benchmark, benchmark_seed)  # type: ignore[arg-type]
+            load_benchmark(benchmark, benchmark_seed, ml1_class)  # type: ignore[arg-type]
             if self._owns_bench
             else benchmark
         )
@@ -260,6 +264,10 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def _split_key(self) -> str:
+        """The split whose goals the current class plays: this env's own split when the class
+        is in it (ML1's one class is in both, with different goals), else the class's."""
+        if self._task_name in self.bench.classes[self.split]:  # type: ignore[index]
+            return self.split
         return "train" if self._task_name in self.bench.classes["train"] else "test"
 
     # MuJoCo state of the current trial env, for taskrl.rollout.env_state

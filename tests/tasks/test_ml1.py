@@ -1,0 +1,73 @@
+"""Meta-World ML1 in the instruction-episode machinery: one class, one task id, disjoint train and
+test goals, the env's split choosing the goals, one-line errors, presets that run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from taskrl.errors import TaskRLError
+from taskrl.tasks.metaworld.benchmark import load_benchmark, task_rand_vec
+from taskrl.tasks.metaworld.evaluation import bound_env_names, eval_reset_options
+from taskrl.tasks.registry import check_env_name, make_env
+
+
+def _goals(tasks) -> set[tuple[float, ...]]:
+    return {tuple(np.round(task_rand_vec(t), 6)) for t in tasks}
+
+
+def test_ml1_is_one_class_with_disjoint_train_and_test_goals():
+    bench = load_benchmark("ML1", 0, "reach-v3")
+    assert bench.task_names == ["reach-v3"] and bench.num_tasks == 1
+    assert bench.split_classes("train") == bench.split_classes("test") == ["reach-v3"]
+    train, test = (_goals(bench.tasks[s]["reach-v3"]) for s in ("train", "test"))
+    assert len(train) == len(test) == 50 and not train & test
+    bench.close()
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_the_env_plays_its_own_splits_goals(split):
+    env = make_env(f"ML1:task=reach-v3,mode=rewards,split={split}").unwrapped
+    env.reset(seed=3)
+    assert env.task_name == "reach-v3" and env.task_id == 0
+    assert tuple(np.round(task_rand_vec(env._task), 6)) in _goals(
+        env.bench.tasks[split]["reach-v3"])
+    # the fixed evaluation set walks the split's goals of the one class
+    opts = eval_reset_options(env, 3)
+    assert [o["task_index"] for o in opts] == [0, 1, 2]
+    assert {o["task_name"] for o in opts} == {"reach-v3"}
+    env.close()
+
+
+def test_sampler_binding_keeps_the_class():
+    assert bound_env_names("ML1:task=reach-v3,mode=demo", 3) == ["ML1:task=reach-v3,mode=demo"] * 3
+
+
+@pytest.mark.parametrize("name", ["ML1", "ML1:task=reech-v3", "ML1:task=0"])
+def test_ml1_without_a_class_is_a_one_line_error(name):
+    with pytest.raises(TaskRLError, match=r"ML1 needs task=CLASS.*e\.g\. ML1:task=reach-v3") as e:
+        check_env_name(name)
+        make_env(name)
+    assert "\n" not in str(e.value)
+
+
+def test_ml1_presets_cover_every_mode_and_a_gru_variant():
+    from taskrl.presets import PRESETS
+
+    for mode in ("demo", "language", "rewards"):
+        cfg = PRESETS[f"ml1-reach-{mode}"][0]
+        assert cfg.env == f"ML1:task=reach-v3,mode={mode},n_trials=3" and cfg.core == "gtrxl"
+        assert PRESETS[f"ml1-reach-{mode}-gru"][0].core == "gru"
+        cfg.validate()
+
+
+@pytest.mark.slow
+def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
+    import taskrl
+
+    run = taskrl.train("ml1-reach-demo-gru", run_dir=tmp_path / "run", total_steps=640,
+                       eval_every=640, eval_episodes=1, n_envs=2)
+    from taskrl.run import read_metrics
+
+    last = read_metrics(run.run_dir)[-1]
+    assert "eval/test/success" in last and "eval/train/success" in last
