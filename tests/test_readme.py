@@ -1,4 +1,4 @@
-"""README.md's preset table names exactly the registered presets (DEVELOPERS.md: "Keep
+"""docs/usage.md's preset table names exactly the registered presets (DEVELOPERS.md: "Keep
 README.md true: ... the list of presets"), with the pattern rules the README states above it."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from taskrl.presets import PRESETS, hippo_fig2_3
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "usage.md"
 HIERARCHICAL_ENVS = "{" + ",".join(hippo_fig2_3.ENVS) + "}"
 """What ``{env}`` stands for in the table: the hierarchical envs' preset keys."""
 ROW_SUFFIX = "[-quick]"
