@@ -217,7 +217,7 @@ def sb3_constructor_kwargs(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict
 def sb3_worker(spec_path: Path, classes: dict[str, Any] | None = None) -> int:
     """One Stable-Baselines3 run (a child process): ``metrics.jsonl`` in the run dir with
     ``env_steps`` / ``eval_return`` rows, as taskrl writes them. ``classes`` maps ``ppo`` /
-    ``sac`` to the model class to build instead of SB3's own (``benchmarks/ppo_hybrid.py``)."""
+    ``sac`` to the model class to build instead of SB3's own (``benchmarks/investigations/ppo_hybrid.py``)."""
     spec = json.loads(Path(spec_path).read_text())
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import gymnasium as gym

@@ -12,6 +12,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "investigations"))
 
 import sac_update_vs_sb3 as check
 

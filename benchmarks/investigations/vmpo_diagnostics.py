@@ -6,7 +6,7 @@ PopArt-normalised targets), the advantage mean / std (in units of σ), PopArt σ
 effective sample size 1 / Σ ψ² (out of |D̃| = top_fraction · B · n); a deterministic evaluation
 every ``--eval-every`` env steps.
 
-    python benchmarks/vmpo_diagnostics.py vmpo-hopper --steps 60000 multiplier_lr=1e-2
+    python benchmarks/investigations/vmpo_diagnostics.py vmpo-hopper --steps 60000 multiplier_lr=1e-2
 
 Positional: a preset name, then ``key=value`` overrides. Writes JSON lines to ``--out``.
 """

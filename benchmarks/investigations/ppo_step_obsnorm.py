@@ -10,8 +10,8 @@ step's observations, terminal observations normalised after that update, evaluat
 current statistics); variant ``rollout`` is the ``ppo-hopper`` preset as it ships. Same seeds,
 500k env steps, deterministic evaluation over 5 episodes every ``--eval-every`` steps.
 
-    python benchmarks/ppo_step_obsnorm.py --seeds 4 --jobs 2          # both variants, ~40 min
-    python benchmarks/ppo_step_obsnorm.py --variants step --seeds 1 --steps 20000
+    python benchmarks/investigations/ppo_step_obsnorm.py --seeds 4 --jobs 2          # both variants, ~40 min
+    python benchmarks/investigations/ppo_step_obsnorm.py --variants step --seeds 1 --steps 20000
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import write_results
 
 

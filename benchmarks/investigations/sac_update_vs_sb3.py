@@ -21,8 +21,8 @@ Reported per network: ‖θ_taskrl − θ_SB3‖ / ‖θ_SB3 − θ_0‖ (L2 ove
 disagreement as a fraction of the update), the share of parameters the two moved in opposite
 directions, and the temperatures.
 
-    python benchmarks/sac_update_vs_sb3.py --logdet-eps 1e-6 --name sac_update_vs_sb3_eps
-    python benchmarks/sac_update_vs_sb3.py                         # taskrl exact log-det
+    python benchmarks/investigations/sac_update_vs_sb3.py --logdet-eps 1e-6 --name sac_update_vs_sb3_eps
+    python benchmarks/investigations/sac_update_vs_sb3.py                         # taskrl exact log-det
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import write_results
 
 PRESET = "sac-halfcheetah"

@@ -26,9 +26,9 @@ evaluation); if it ends where taskrl ends, in what the update does over many rol
 Settings: ``parity.sb3_settings`` of the preset (the parity run's SB3 side), 500k env steps,
 10 evaluations of 5 deterministic episodes, reset seeds ``parity.EVAL_SEED + k``.
 
-    python benchmarks/ppo_hybrid.py --seeds 4 --jobs 2          # ≈ 45 min on 2 cores
-    python benchmarks/ppo_hybrid.py --seeds 1 --steps 8192 --evals 2 --name ppo_hybrid_smoke
-    python benchmarks/ppo_hybrid.py --pool      # every recorded run per arm, CIs, t-tests
+    python benchmarks/investigations/ppo_hybrid.py --seeds 4 --jobs 2          # ≈ 45 min on 2 cores
+    python benchmarks/investigations/ppo_hybrid.py --seeds 1 --steps 8192 --evals 2 --name ppo_hybrid_smoke
+    python benchmarks/investigations/ppo_hybrid.py --pool      # every recorded run per arm, CIs, t-tests
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import RESULTS_DIR, write_results
 
 HYBRID, SB3, TASKRL = "sb3-collect+taskrl-update", "sb3", "taskrl"

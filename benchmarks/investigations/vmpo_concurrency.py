@@ -5,7 +5,7 @@ Config: GTrXL at the thesis size (6 layers, d_model 64, 4 heads, memory 64) on A
 segments of 64, batch 16, replay ratio 4 (4 learner steps per loop), so that sampling and
 learning take comparable time. Writes ``benchmarks/results/vmpo_concurrency.{json,md}``.
 
-    python benchmarks/vmpo_concurrency.py [--loops 6] [--repeats 3]
+    python benchmarks/investigations/vmpo_concurrency.py [--loops 6] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 from taskrl.config import VMPOConfig
 from taskrl.trainers.vmpo import VMPOTrainer
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import write_results
 
 BASE = VMPOConfig(env="Ant-v5", core="gtrxl", d_model=64, core_layers=6, num_heads=4,
@@ -53,7 +53,7 @@ def main() -> None:
         "seconds_per_loop": {m: statistics.median(t) for m, t in times.items()},
         "env_steps_per_s": {m: env_steps / statistics.median(t) for m, t in times.items()},
         "load_average": os.getloadavg(), "date": time.strftime("%Y-%m-%d"),
-        "command": f"python benchmarks/vmpo_concurrency.py --loops {args.loops} "
+        "command": f"python benchmarks/investigations/vmpo_concurrency.py --loops {args.loops} "
                    f"--repeats {args.repeats}",
     }
     res["speedup_concurrent_vs_sequential"] = (
