@@ -1,0 +1,125 @@
+"""Thesis 003's central claim at this machine's scale: Meta-World ML1 with demonstrations, with
+language instructions, and with rewards only (Fig 5.3's arms), the same learner and core.
+
+Every arm (``--modes``) trains ``--seeds`` seeds of ``ml1-<--task>-<mode>[<--suffix>]`` for
+``--steps`` env steps (agent steps) as ordinary run dirs ``ROOT/<mode>/seedK`` on the local sweep
+backend (finished runs reused, unfinished ones resumed); ``--extra key=value`` applies to every
+run (the learner settings all arms share). Each evaluation (``eval_every``) plays the fixed
+evaluation set on the train goals and on the *test* goals (ML1's 50 goals that training never
+sees) with the stochastic policy, 3 trials per episode. Per arm:
+
+- ``test_success``: the average trial success on the test goals at every evaluation, mean over
+  seeds with a 95 % percentile-bootstrap band (:func:`taskrl.report.stats.mean_band`);
+- ``final_test_success``: the last evaluation's, per seed, mean and interval; the same for the
+  train goals;
+
+and ``success_ratio_demo_vs_rewards`` / ``success_ratio_language_vs_rewards``: the final mean test
+success of the arm over rewards-only's (denominator floored at 0.01). The thesis' claim holds
+here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. Writes
+``benchmarks/results/<--name>.{json,md}``.
+
+    python benchmarks/ml1_instructions.py --task reach --steps 3000000 --seeds 3 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _results import RESULTS_DIR, Recorder, md_table
+from _runs import needs_steps, resume_command, run_queue, train_command
+
+from taskrl.report.stats import mean_band, mean_ci
+from taskrl.run import read_metrics
+
+RATIO_FLOOR = 0.01
+TEST_KEY, TRAIN_KEY = "eval/test/success", "eval/train/success"
+
+
+def eval_curve(run_dir: Path, key: str) -> tuple[list[int], list[float]]:
+    rows = [r for r in read_metrics(run_dir) if key in r]
+    return [int(r["env_steps"]) for r in rows], [float(r[key]) for r in rows]
+
+
+def summarise_arm(run_dirs: list[Path]) -> dict[str, Any]:
+    curves = [eval_curve(d, TEST_KEY) for d in run_dirs]
+    steps = sorted(set.intersection(*(set(s) for s, _ in curves))) if curves else []
+    ys = np.array([[dict(zip(s, v, strict=True))[t] for t in steps] for s, v in curves])
+    mean, low, high = mean_band(ys) if len(ys) else (np.array([]),) * 3
+    out: dict[str, Any] = {"seeds": len(run_dirs), "curve_steps": steps,
+                           "test_success_mean": mean.tolist(), "test_success_ci95_low": low.tolist(),
+                           "test_success_ci95_high": high.tolist()}
+    for name, key in (("final_test_success", TEST_KEY), ("final_train_success", TRAIN_KEY)):
+        finals = [eval_curve(d, key)[1][-1] for d in run_dirs]
+        m, lo, hi = mean_ci(finals)
+        out[name] = {"mean": m, "ci95": [lo, hi], "per_seed": finals}
+    return out
+
+
+def success_ratio(arm: float, rewards: float) -> float:
+    """Final test success of an arm over rewards-only's, the denominator floored at 0.01."""
+    return float(arm / max(rewards, RATIO_FLOOR))
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", default="reach", help="ML1 preset key: reach | push | pick-place")
+    p.add_argument("--modes", default="demo,language,rewards")
+    p.add_argument("--suffix", default="", help="preset suffix, e.g. -gru")
+    p.add_argument("--steps", type=int, default=3_000_000)
+    p.add_argument("--eval-every", type=int, default=100_000)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--extra", action="append", default=[], metavar="key=value")
+    p.add_argument("--root", default=None, help="run dirs (default runs/bench-<--name>)")
+    p.add_argument("--name", default=None, help="results name (default ml1_instructions_<task>)")
+    p.add_argument("--out-dir", default=None, help="results dir (default benchmarks/results)")
+    args = p.parse_args(argv)
+    name = args.name or f"ml1_instructions_{args.task}".replace("-", "_")
+    rec = Recorder(name, Path(args.out_dir) if args.out_dir else RESULTS_DIR, argv)
+    root = Path(args.root or f"runs/bench-{name}")
+    modes = [m for m in args.modes.split(",") if m]
+    overrides = [f"total_steps={args.steps}", f"eval_every={args.eval_every}",
+                 f"checkpoint_every={args.eval_every}", *args.extra]
+    todo, dirs = [], {}
+    for s in range(args.seeds):  # seed-major: the arms of one seed run side by side
+        for mode in modes:
+            d = root / mode / f"seed{s}"
+            dirs.setdefault(mode, []).append(d)
+            if needs_steps(d, args.steps):
+                todo.append(resume_command(d))
+            elif not (d / "checkpoints").exists():
+                todo.append(train_command(f"ml1-{args.task}-{mode}{args.suffix}", s, overrides, d))
+    run_queue(todo, args.jobs)
+    arms = {mode: summarise_arm(dirs[mode]) for mode in modes}
+    res: dict[str, Any] = {"task": args.task, "suffix": args.suffix, "env_steps": args.steps,
+                           "seeds": args.seeds, "eval_every": args.eval_every, "extra": args.extra,
+                           "runs_trained_by_this_invocation": len(todo), "arms": arms}
+    if "rewards" in arms:
+        base = arms["rewards"]["final_test_success"]["mean"]
+        for mode in ("demo", "language"):
+            if mode in arms:
+                res[f"success_ratio_{mode}_vs_rewards"] = success_ratio(
+                    arms[mode]["final_test_success"]["mean"], base)
+    rows = []
+    for mode, a in arms.items():
+        t, tr = a["final_test_success"], a["final_train_success"]
+        ratio = res.get(f"success_ratio_{mode}_vs_rewards")
+        rows.append([mode, a["seeds"], f"{t['mean']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}]",
+                     f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}"])
+    lines = [f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
+             "trial success of the stochastic policy at the last evaluation (95 % bootstrap "
+             "interval over seeds).", "",
+             md_table(["arm", "seeds", "test-goal success", "train-goal success",
+                       "ratio vs rewards-only"], rows)]
+    rec.write(res, lines)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
