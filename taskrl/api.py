@@ -102,14 +102,21 @@ class Policy:
         self._batch: int | None = None
         self._space: Any = None
 
-    def make_env(self) -> Any:
+    def make_env(self, render_mode: str | None = None) -> Any:
         """A fresh env of the kind the run trained on (PPO's action repeat included; task
-        families: reset it with ``options={"task": z}`` and act with the same ``task=z``)."""
-        from taskrl.tasks.registry import make_env, make_family
+        families: reset it with ``options={"task": z}`` and act with the same ``task=z``).
+        ``render_mode`` (e.g. ``"rgb_array"``) goes to ``gymnasium.make`` for a gymnasium id."""
+        from taskrl.tasks.registry import is_registered, make_env, make_family, with_env_option
 
+        name = self.config.env
+        if render_mode is not None:
+            if is_registered(name):
+                raise TaskRLError(f"{name} is a taskrl task family and renders no frames; "
+                                  "videos need a gymnasium env with rgb_array rendering")
+            name = with_env_option(name, "render_mode", render_mode)
         if hasattr(self.trainer, "family"):  # Generalized Hindsight's task families
-            return make_family(self.config.env)
-        env = make_env(self.config.env)
+            return make_family(name)
+        env = make_env(name)
         wrap = getattr(self.trainer, "env_wrapper", None)
         return wrap(env) if wrap is not None else env
 
@@ -151,6 +158,40 @@ class Policy:
         space = self.action_space
         actions = np.clip(actions, space.low, space.high).astype(space.dtype)
         return actions[0] if single else actions
+
+    def record_video(self, out_dir: str | Path, episodes: int = 1, seed: int = 0) -> list[Path]:
+        """MP4s of ``episodes`` episodes of the deterministic policy (reset seeds ``seed, seed +
+        1, …``) through gymnasium's ``RecordVideo`` into ``out_dir``; needs the ``[video]``
+        extra (moviepy; pygame for the classic-control envs) and an env that renders
+        ``rgb_array`` frames (MuJoCo: an OpenGL backend, ``MUJOCO_GL=egl`` or ``osmesa``)."""
+        import importlib.util
+
+        if importlib.util.find_spec("moviepy") is None:
+            raise TaskRLError("--video needs moviepy: pip install 'taskrl[video]'")
+        import os
+
+        from gymnasium.wrappers import RecordVideo
+
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame renders off-screen
+        out = Path(out_dir)
+        try:
+            env = RecordVideo(self.make_env("rgb_array"), str(out), episode_trigger=lambda _: True,
+                              disable_logger=True)
+            for k in range(episodes):
+                obs, _ = env.reset(seed=seed + k)
+                self.reset()
+                done = False
+                while not done:
+                    obs, _, terminated, truncated, _ = env.step(self.act(obs))
+                    done = terminated or truncated
+            env.close()
+        except TaskRLError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a renderer that cannot start: one line
+            raise TaskRLError(f"cannot render {self.config.env} to video ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''}); MuJoCo envs "
+                              "need an OpenGL backend (MUJOCO_GL=egl or osmesa)") from None
+        return sorted(out.glob("*.mp4"))
 
     def close(self) -> None:
         """Stop the trainer's workers (idempotent)."""

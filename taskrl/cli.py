@@ -111,6 +111,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from taskrl.outputs import default_out, refuse_overwrite
     from taskrl.run import Run
 
+    if args.video:
+        return _eval_video(args)
     path = Path(args.out) if args.out else default_out([args.run_dir]) / "final.json"
     refuse_overwrite([path], args.force, "taskrl eval")
     run = Run.open(Path(args.run_dir))
@@ -133,6 +135,23 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                           ) from None
     print(f"eval return {out['eval_return']:.3f} ± {out['eval_return_std']:.3f} over "
           f"{len(returns)} evaluation episodes at {out['env_steps']} env steps -> {path}")
+    return 0
+
+
+def _eval_video(args: argparse.Namespace) -> int:
+    """``taskrl eval RUN --video``: MP4s of the deterministic policy, read-only as eval."""
+    from taskrl.api import load
+    from taskrl.outputs import default_out, refuse_overwrite
+
+    out = Path(args.out) if args.out else default_out([args.run_dir]) / "video"
+    refuse_overwrite([out], args.force, "taskrl eval --video")
+    if args.video_episodes < 1:
+        raise TaskRLError(f"--video-episodes must be at least 1, got {args.video_episodes}")
+    with load(args.run_dir) as policy:
+        _print_notes(policy._run)
+        files = policy.record_video(out, episodes=args.video_episodes)
+    for f in files:
+        print(f"video: {f}")
     return 0
 
 
@@ -294,6 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="result file (default taskrl-results/<run>-<hash>/final.json)")
     e.add_argument("--force", action="store_true",
                    help="replace outputs an earlier run of this command wrote")
+    e.add_argument("--video", action="store_true", help="write MP4s of the deterministic policy "
+                   "instead (gymnasium RecordVideo; pip install 'taskrl[video]') to "
+                   "taskrl-results/<run>-<hash>/video/ or --out DIR")
+    e.add_argument("--video-episodes", type=int, default=1, help="episodes to record (default 1)")
     e.set_defaults(fn=_cmd_eval)
 
     s = sub.add_parser("sweep", help="a grid of config values x seeds, on a sweep backend "
