@@ -220,10 +220,11 @@ def check_env_name(name: str, steps: int = 64, seed: int = 0) -> list[CheckResul
 
 
 def default_envs() -> list[str]:
-    """Every registered task family."""
+    """Every registered task family, by its ``example`` env name where the bare name needs an
+    option (``ML1`` → ``ML1:task=reach-v3``)."""
     from taskrl.registry import TASK_FAMILIES
 
-    return list(TASK_FAMILIES.names())
+    return [e.trait("example", e.name) for e in TASK_FAMILIES.entries()]
 
 
 def run_checks(names: list[str] | None = None, steps: int = 64, seed: int = 0,

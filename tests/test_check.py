@@ -11,7 +11,7 @@ from taskrl.registry import TASK_FAMILIES
 from taskrl.tasks.point import PointReacher
 
 RELABELABLE = {e.name for e in TASK_FAMILIES.entries() if e.trait("relabelable")}
-FAST = [n for n in TASK_FAMILIES.names() if n != "ML45"]
+FAST = [n for n in check.default_envs() if n != "ML45"]  # ML1 by its example name
 
 
 @pytest.mark.parametrize("name", [  # ML10's check builds its benchmark: ≈ 18 s
@@ -23,8 +23,8 @@ def test_every_family_passes(name: str) -> None:
     assert not failed, failed
     status = {r.check: r.status for r in results}
     assert status["env_checker"] == status["seeded_reset"] == status["in_space"] == "ok"
-    assert (status["batched_reward"] == "ok") == (name in RELABELABLE)
-    if name in RELABELABLE:
+    assert (status["batched_reward"] == "ok") == (name.split(":")[0] in RELABELABLE)
+    if name.split(":")[0] in RELABELABLE:
         assert status["set_task"] == "ok"
 
 

@@ -65,7 +65,7 @@ for _name in ("ML10", "ML45"):
         description=f"Meta-World {_name} instruction episodes (thesis 003 §4.2)")
 TASK_FAMILIES.register(
     "ML1", LazyFactory("taskrl.tasks.metaworld.instruction", "InstructionEpisodeEnv",
-                       benchmark="ML1"),
+                       benchmark="ML1"), example="ML1:task=reach-v3",
     description="Meta-World ML1 instruction episodes: one class (task=reach-v3), hidden goals")
 
 
