@@ -112,9 +112,9 @@ def main(argv: list[str] | None = None) -> None:
         ratio = res.get(f"success_ratio_{mode}_vs_rewards")
         rows.append([mode, a["seeds"], f"{t['mean']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}]",
                      f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}"])
-    lines = [f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
+    lines = [(f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
              "trial success of the stochastic policy at the last evaluation (95 % bootstrap "
-             "interval over seeds).", "",
+             "interval over seeds)."), "",
              md_table(["arm", "seeds", "test-goal success", "train-goal success",
                        "ratio vs rewards-only"], rows)]
     rec.write(res, lines)

@@ -28,8 +28,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import RESULTS_DIR as RESULTS
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 SOURCES = ROOT / "docs" / "pages"
 PAGES = ("README.md", "BENCHMARKS.md")
 FIELD = re.compile(r"\{\{\s*([^{}]+?)\s*\}\}")

@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
         summary = summarise([seed_summary(d, threshold, args.steps) for d in dirs[r]])
         res["ratios"][f"{r:g}"] = summary
 
-        def cell(key: str, fmt: str = ".0f") -> str:
+        def cell(key: str, fmt: str = ".0f", summary: dict[str, Any] = summary) -> str:
             m = summary[key]
             if m["mean"] is None:
                 return "—"
@@ -121,9 +121,9 @@ def main(argv: list[str] | None = None) -> None:
         rows.append([f"{r:g}", summary["learner_steps"],
                      f"{summary['reached']}/{args.seeds}", cell("steps_to_threshold"),
                      cell("auc"), cell("final")])
-    lines = [f"{args.preset} at {args.steps} env steps, {args.seeds} seeds; threshold "
+    lines = [(f"{args.preset} at {args.steps} env steps, {args.seeds} seeds; threshold "
              f"{threshold:.0f} ({res['threshold_source']}); means over seeds with 95 % "
-             "bootstrap intervals; steps to threshold over the seeds that reached it.", "",
+             "bootstrap intervals; steps to threshold over the seeds that reached it."), "",
              md_table(["replay ratio", "learner steps", "reached", "steps to threshold",
                        "AUC (mean eval return)", "final eval return"], rows)]
     rec.write(res, lines)

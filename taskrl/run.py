@@ -240,10 +240,11 @@ class Run:
         """Train until ``total_steps``; evaluate, log and checkpoint on schedule. Scalars go to
         TensorBoard and, with a W&B project (``wandb_project`` or ``$TASKRL_WANDB_PROJECT``),
         to Weights & Biases too (:mod:`taskrl.tracking`)."""
-        from taskrl.tracking import FanOut, WandbWriter
-        from taskrl.tracking import wandb_project as project_of
         from tensorboardX import SummaryWriter
         from tqdm import tqdm
+
+        from taskrl.tracking import FanOut, WandbWriter
+        from taskrl.tracking import wandb_project as project_of
 
         cfg, tr = self.config, self.trainer
         if self.lock is None:  # a Run built by hand: still one writer

@@ -32,8 +32,8 @@ def presets() -> dict[str, tuple[VMPOConfig, str]]:
         for mode, what in MODES.items():
             name = f"ml1-{key}-{mode}"
             cfg = replace(ML1, preset=name, env=f"ML1:task={cls},mode={mode},n_trials=3")
-            out[name] = (cfg, f"Fig 5.3 at small scale: ML1 {cls} with {what}; small GTrXL, "
-                              f"{cfg.total_steps:.0e} env steps")
+            out[name] = (cfg, (f"Fig 5.3 at small scale: ML1 {cls} with {what}; small GTrXL, "
+                              f"{cfg.total_steps:.0e} env steps"))
             gru = replace(cfg, preset=f"{name}-gru", core="gru", d_model=128)
             out[f"{name}-gru"] = (gru, f"ML1 {cls} with {what}; GRU core (128)")
     return out

@@ -53,12 +53,12 @@ GYM_ENVS: dict[str, tuple[str, int]] = {
 DISCRETE_PPO: dict[str, tuple[str, int, dict]] = {
     # rl-zoo3's ppo.yml entries, without its linear learning-rate / clip schedules (no field
     # here; the initial values kept); SB3 gets the same settings in benchmarks/parity.py.
-    "cartpole": ("CartPole-v1", 100_000, dict(
-        n_envs=8, rollout_length=32, minibatch_size=256, n_epochs=20, gamma=0.98,
-        gae_lambda=0.8, lr=1e-3, normalize_obs=False)),
-    "acrobot": ("Acrobot-v1", 300_000, dict(
-        n_envs=16, rollout_length=256, minibatch_size=64, n_epochs=4, gamma=0.99,
-        gae_lambda=0.94, lr=3e-4, normalize_obs=True)),
+    "cartpole": ("CartPole-v1", 100_000, {
+        "n_envs": 8, "rollout_length": 32, "minibatch_size": 256, "n_epochs": 20, "gamma": 0.98,
+        "gae_lambda": 0.8, "lr": 1e-3, "normalize_obs": False}),
+    "acrobot": ("Acrobot-v1", 300_000, {
+        "n_envs": 16, "rollout_length": 256, "minibatch_size": 64, "n_epochs": 4, "gamma": 0.99,
+        "gae_lambda": 0.94, "lr": 3e-4, "normalize_obs": True}),
 }
 """Discrete-action presets: key → (gymnasium id, env steps, settings over MUJOCO_PPO); the
 categorical policy of :class:`~taskrl.agents.ppo.agent.PPOAgent`."""
@@ -72,8 +72,8 @@ def presets() -> dict[str, tuple[RunConfig, str]]:
         out[name] = (
             replace(MUJOCO_PPO, preset=name, env=env, total_steps=steps, eval_every=every,
                     checkpoint_every=5 * every, **settings),
-            f"flat PPO on {env} (discrete actions, categorical policy), rl-zoo settings, "
-            f"{steps // 1000}k env steps",
+            (f"flat PPO on {env} (discrete actions, categorical policy), rl-zoo settings, "
+            f"{steps // 1000}k env steps"),
         )
     for key, (env, steps) in GYM_ENVS.items():
         name = f"ppo-{key}"

@@ -39,7 +39,6 @@ import gymnasium as gym
 from taskrl.errors import TaskRLError
 from taskrl.registry import TASK_FAMILIES
 
-
 _GYM_ID = re.compile(r"^[A-Za-z_][\w/.-]*-v\d+$")
 """A gymnasium id with its version (``MyEnv-v0``, ``ns/MyEnv-v3``)."""
 

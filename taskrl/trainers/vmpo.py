@@ -59,10 +59,10 @@ from taskrl.errors import TaskRLError
 from taskrl.rollout.episodes import EVAL_SEED, EpisodePolicy, run_episodes
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.rollout.vector import StepResult
-from taskrl.trainers.base import policy_rng, refuse_task
 from taskrl.tasks.base import task_structure
 from taskrl.tasks.discrete import discrete_actions
 from taskrl.tasks.registry import make_env, with_env_option
+from taskrl.trainers.base import policy_rng, refuse_task
 
 __all__ = ["EVAL_SEED", "VMPOTrainer"]
 

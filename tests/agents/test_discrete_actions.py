@@ -50,7 +50,7 @@ def test_categorical_ppo_samples_its_probabilities_and_acts_by_argmax():
     obs = np.tile(np.array([[0.3, -1.0, 2.0, 0.5]], np.float32), (20_000, 1))
     logits, logp, _ = (np.asarray(x) for x in agent._forward(agent.state, obs[:1]))
     probs = np.exp(logp[0])
-    actions, log_probs, values = agent.act(obs, np.random.default_rng(0))
+    actions, log_probs, _values = agent.act(obs, np.random.default_rng(0))
     assert actions.shape == (20_000, 1) and set(np.unique(actions)) <= {0.0, 1.0, 2.0}
     freq = np.bincount(actions[:, 0].astype(int), minlength=3) / len(actions)
     np.testing.assert_allclose(freq, probs, atol=0.015)

@@ -88,7 +88,8 @@ def test_max_grad_norm_clips_the_network_gradient_and_not_the_multipliers():
     for g, scale in zip(g_net, (0.05, 1.0), strict=True):
         upd, state = opt.update((g, g_mult), state, (p, m))
         p, m = optax.apply_updates((p, m), upd)
-        u_net, s_net = net_ref.update(jax.tree_util.tree_map(lambda x: x * scale, g), s_net, p_ref)
+        clipped = jax.tree_util.tree_map(lambda x, c=scale: x * c, g)
+        u_net, s_net = net_ref.update(clipped, s_net, p_ref)
         u_mult, s_mult = mult_ref.update(g_mult, s_mult, m_ref)
         p_ref, m_ref = optax.apply_updates(p_ref, u_net), optax.apply_updates(m_ref, u_mult)
     np.testing.assert_allclose(p["w"], p_ref["w"], rtol=1e-6)

@@ -12,7 +12,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-
 sg = jax.lax.stop_gradient
 
 
