@@ -1,4 +1,4 @@
-"""V-MPO presets on plain gymnasium MuJoCo tasks (the parity benchmark's V-MPO rows).
+"""V-MPO presets on plain gymnasium tasks (the parity benchmark's V-MPO rows).
 
 Network as thesis 003 appendix B.1 (Song et al. 2019's Gym setting): a plain MLP torso on the
 raw observation (no observation LayerNorm, that is appendix C's Meta-World setting), then
@@ -8,10 +8,20 @@ per core; Song et al.: 512-256), γ 0.99, ε_η 0.01, ε_αμ 0.0075, ε_αΣ 1e
 Appendix B.1's schedule (B 64 segments of n 40, lr 1e-4 for network and multipliers, π_old
 every 100 learner steps, replay ratio 1) takes one learner step per 2560 env steps and so
 ≈ 40 learner steps and no π_old refresh in 100k env steps; Song et al. trained for billions
-of steps. These presets keep the algorithm and the bounds but use a schedule for budgets of
-1e5-1e6 env steps: B 16 segments, replay ratio 4 (Algorithm 2, §5.1), lr 3e-4, π_old every
-10 learner steps and a multiplier learning rate of 1e-2 (a second Adam; at 1e-4 η cannot
-reach the scale of the advantages in a few hundred learner steps).
+of steps. ``vmpo-hopper-appb1`` keeps exactly that, so the paper's configuration can be run
+and compared. The other presets keep the algorithm and the bounds but use a schedule for
+budgets of 1e5-1e6 env steps: B 16 segments, replay ratio 4 (Algorithm 2, §5.1), lr 3e-4,
+π_old every 10 learner steps and a multiplier learning rate of 1e-2 (a second Adam; at 1e-4 η
+cannot reach the scale of the advantages in a few hundred learner steps).
+
+The continuous-action presets add four changes around the network that the Hopper diagnosis
+supports (BENCHMARKS.md, "V-MPO on Hopper-v5"; ``benchmarks/results/vmpo_variants2.json``, 5 seeds
+× 1M env steps: 1423 ± 198 against 606 ± 160, and the covariance bound then holds): PPO's running
+observation normaliser, one learned std per action dimension instead of a std head (the KL_Σ
+excess was per-state jitter of that head), gradient-norm clipping at 0.5 and a separate value
+torso. Not in the thesis; each is its own option (``normalize_obs``, ``state_dependent_std``,
+``max_grad_norm``, ``separate_value_torso``). The discrete-action presets (categorical policy,
+one KL bound) keep the plain network, which learns CartPole faster here.
 """
 
 from __future__ import annotations
@@ -25,23 +35,42 @@ GYM = VMPOConfig(
     segment_length=40, batch_size=16, replay_ratio=4.0, t_target=10, lr=3e-4,
     multiplier_lr=1e-2, eval_episodes=5,
 )
+"""The small-budget schedule on the thesis network (the discrete-action presets)."""
 
-# name → (env, total env steps, evaluation / checkpoint interval)
-_ENVS: dict[str, tuple[str, int, int]] = {
-    "vmpo-invertedpendulum": ("InvertedPendulum-v5", 100_000, 10_000),
-    "vmpo-hopper": ("Hopper-v5", 1_000_000, 20_000),
+CONTINUOUS = replace(GYM, normalize_obs=True, state_dependent_std=False, max_grad_norm=0.5,
+                     separate_value_torso=True)
+"""The small-budget schedule with the four network changes of the Hopper diagnosis."""
+
+APPB1 = VMPOConfig(
+    core="mlp", input_layer_norm=False, d_model=256, core_layers=2, n_envs=16,
+    segment_length=40, batch_size=64, replay_ratio=1.0, t_target=100, lr=1e-4, eval_episodes=5,
+)
+"""Thesis 003 appendix B.1 as written (one Adam at 1e-4 for everything, Algorithm 1)."""
+
+# name → (base, env, total env steps, evaluation / checkpoint interval, what)
+_ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
+    "vmpo-invertedpendulum": (CONTINUOUS, "InvertedPendulum-v5", 100_000, 10_000,
+                              "small-budget schedule, normaliser / global std / clipping / "
+                              "separate value torso"),
+    "vmpo-hopper": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
+                    "small-budget schedule, normaliser / global std / clipping / separate "
+                    "value torso"),
+    "vmpo-halfcheetah": (CONTINUOUS, "HalfCheetah-v5", 1_000_000, 20_000,
+                         "small-budget schedule, normaliser / global std / clipping / separate "
+                         "value torso"),
+    "vmpo-hopper-appb1": (APPB1, "Hopper-v5", 1_000_000, 20_000,
+                          "thesis 003 appendix B.1's settings exactly"),
     # Discrete actions: a categorical policy with one KL bound (ε_αμ; Song et al. 2019)
-    "vmpo-cartpole": ("CartPole-v1", 100_000, 5_000),
-    "vmpo-acrobot": ("Acrobot-v1", 300_000, 15_000),
+    "vmpo-cartpole": (GYM, "CartPole-v1", 100_000, 5_000, "small-budget schedule"),
+    "vmpo-acrobot": (GYM, "Acrobot-v1", 300_000, 15_000, "small-budget schedule"),
 }
 
 
 def presets() -> dict[str, tuple[VMPOConfig, str]]:
     out: dict[str, tuple[VMPOConfig, str]] = {}
-    for name, (env, steps, every) in _ENVS.items():
-        cfg = replace(GYM, preset=name, env=env, total_steps=steps, eval_every=every,
+    for name, (base, env, steps, every, what) in _ENVS.items():
+        cfg = replace(base, preset=name, env=env, total_steps=steps, eval_every=every,
                       checkpoint_every=every)
-        desc = (f"V-MPO on {env}, MLP core without observation LayerNorm (thesis 003 App. "
-                f"B.1), small-budget schedule, {steps:.0e} env steps")
-        out[name] = (cfg, desc)
+        out[name] = (cfg, f"V-MPO on {env}, MLP core (thesis 003 App. B.1 network), {what}, "
+                          f"{steps:.0e} env steps")
     return out

@@ -89,15 +89,14 @@ def test_off_policy_agents_refuse_a_discrete_space_in_one_line():
 
 
 def test_vmpo_solves_cartpole_with_a_categorical_policy():
-    """vmpo-invertedpendulum's settings on CartPole-v1, 20k env steps: the argmax policy holds
-    the pole for the 195-step threshold (one KL bound, Song et al. 2019)."""
+    """vmpo-cartpole at 20k env steps: the argmax policy holds the pole for the 195-step
+    threshold (one KL bound, Song et al. 2019)."""
     from dataclasses import replace
 
     from taskrl.presets import get_preset
     from taskrl.trainers.vmpo import VMPOTrainer
 
-    cfg = replace(get_preset("vmpo-invertedpendulum"), env="CartPole-v1",
-                  total_steps=20_000).validate()
+    cfg = replace(get_preset("vmpo-cartpole"), total_steps=20_000).validate()
     trainer = VMPOTrainer(cfg)
     try:
         while trainer.env_steps < cfg.total_steps:
