@@ -46,13 +46,15 @@ def _on_policy(name: str):
                    total_steps=64, eval_every=64, checkpoint_every=64, eval_episodes=1).validate()
 
 
-@pytest.mark.parametrize("make, rng", [
-    pytest.param(_vmpo_gru, None, id="vmpo-gru"),
-    pytest.param(lambda: _on_policy("ppo-hopperblock-quick"), None, id="ppo"),
-    pytest.param(lambda: _on_policy("hippo-snakegather-quick"), EVAL_SEED, id="hippo",
+@pytest.mark.parametrize("make, rng, rows_alike", [
+    pytest.param(_vmpo_gru, None, True, id="vmpo-gru"),
+    pytest.param(lambda: _on_policy("ppo-hopperblock-quick"), None, True, id="ppo"),
+    # HiPPO's rows draw their own skill periods, so two equal observations may act apart
+    pytest.param(lambda: _on_policy("hippo-snakegather-quick"), EVAL_SEED, False, id="hippo",
                  marks=pytest.mark.slow),
 ])
-def test_loaded_policy_replays_the_evaluation_in_a_gymnasium_loop(tmp_path, make, rng):
+def test_loaded_policy_replays_the_evaluation_in_a_gymnasium_loop(tmp_path, make, rng,
+                                                                  rows_alike):
     """The evaluation's first episode (reset seed EVAL_SEED, the deterministic policy; HiPPO's
     periods from a Generator seeded as the evaluation seeds it) replayed step by step through
     ``Policy.act`` on one observation at a time gives the logged eval return."""
@@ -68,7 +70,8 @@ def test_loaded_policy_replays_the_evaluation_in_a_gymnasium_loop(tmp_path, make
         obs, _ = env.reset(seed=1)
         acts = policy.act(np.stack([obs, obs]))
         assert acts.shape == (2, *env.action_space.shape)
-        np.testing.assert_array_equal(acts[0], acts[1])
+        if rows_alike:
+            np.testing.assert_array_equal(acts[0], acts[1])
         with pytest.raises(TaskRLError, match="not task-conditioned"):
             policy.act(obs, task=np.zeros(3))
         env.close()

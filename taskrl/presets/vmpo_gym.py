@@ -50,14 +50,14 @@ APPB1 = VMPOConfig(
 # name → (base, env, total env steps, evaluation / checkpoint interval, what)
 _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
     "vmpo-invertedpendulum": (CONTINUOUS, "InvertedPendulum-v5", 100_000, 10_000,
-                              "small-budget schedule, normaliser / global std / clipping / "
-                              "separate value torso"),
+                              ("small-budget schedule, normaliser / global std / clipping / "
+                              "separate value torso")),
     "vmpo-hopper": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
-                    "small-budget schedule, normaliser / global std / clipping / separate "
-                    "value torso"),
+                    ("small-budget schedule, normaliser / global std / clipping / separate "
+                    "value torso")),
     "vmpo-halfcheetah": (CONTINUOUS, "HalfCheetah-v5", 1_000_000, 20_000,
-                         "small-budget schedule, normaliser / global std / clipping / separate "
-                         "value torso"),
+                         ("small-budget schedule, normaliser / global std / clipping / separate "
+                         "value torso")),
     "vmpo-hopper-appb1": (APPB1, "Hopper-v5", 1_000_000, 20_000,
                           "thesis 003 appendix B.1's settings exactly"),
     # Discrete actions: a categorical policy with one KL bound (ε_αμ; Song et al. 2019)
@@ -71,6 +71,6 @@ def presets() -> dict[str, tuple[VMPOConfig, str]]:
     for name, (base, env, steps, every, what) in _ENVS.items():
         cfg = replace(base, preset=name, env=env, total_steps=steps, eval_every=every,
                       checkpoint_every=every)
-        out[name] = (cfg, f"V-MPO on {env}, MLP core (thesis 003 App. B.1 network), {what}, "
-                          f"{steps:.0e} env steps")
+        out[name] = (cfg, (f"V-MPO on {env}, MLP core (thesis 003 App. B.1 network), {what}, "
+                          f"{steps:.0e} env steps"))
     return out

@@ -40,7 +40,7 @@ def test_arm_summary_and_ratio_by_hand(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_tiny_run_end_to_end(tmp_path: Path) -> None:
-    argv = ["--task", "reach", "--modes", "demo,rewards", "--suffix", "-gru", "--steps", "640",
+    argv = ["--task", "reach", "--modes", "demo,rewards", "--suffix=-gru", "--steps", "640",
             "--eval-every", "640", "--seeds", "1", "--jobs", "2", "--extra", "n_envs=2",
             "--extra", "eval_episodes=1", "--root", str(tmp_path / "runs"),
             "--out-dir", str(tmp_path / "out"), "--name", "tiny"]
