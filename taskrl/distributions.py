@@ -23,6 +23,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 LOG_2PI = math.log(2.0 * math.pi)
 """log 2π."""
@@ -128,3 +129,11 @@ def categorical_kl(logits_p: jax.Array, logits_q: jax.Array) -> jax.Array:
     logp = jax.nn.log_softmax(logits_p, axis=-1)
     logq = jax.nn.log_softmax(logits_q, axis=-1)
     return jnp.sum(jnp.exp(logp) * (logp - logq), axis=-1)
+
+
+def sample_categorical(log_probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One action index per row of ``log_probs (N, n)`` (host arrays), by the inverse CDF of
+    π = exp(log_probs) with one uniform draw per row; ``(N,)`` int."""
+    cdf = np.cumsum(np.exp(np.asarray(log_probs, np.float64)), axis=-1)
+    u = rng.random((len(cdf), 1)) * cdf[:, -1:]
+    return np.minimum((cdf < u).sum(axis=-1), cdf.shape[-1] - 1)

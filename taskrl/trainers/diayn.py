@@ -46,6 +46,7 @@ from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays
 from taskrl.config import DIAYNConfig
 from taskrl.errors import TaskRLError
 from taskrl.rollout.episodes import EVAL_SEED, EpisodePolicy, run_episodes
+from taskrl.trainers.base import policy_rng
 from taskrl.trainers.hippo import _ROLLOUT_KEYS, HiPPOTrainer
 from taskrl.trainers.on_policy import time_limit_fields
 
@@ -211,7 +212,7 @@ class DIAYNTrainer(HiPPOTrainer):
                 or not 0 <= int(task) < cfg.n_skills:
             raise TaskRLError(f"DIAYN policies act per skill: pass task=k with 0 <= k < "
                               f"{cfg.n_skills} (n_skills), not {task!r}")
-        gen = np.random.default_rng() if rng is None else rng
+        gen = policy_rng(rng)
         skill = int(task)
         state: dict[str, Any] = {}
 

@@ -169,6 +169,7 @@ class HindsightTrainer:
         family's ``task_dim``, checked: :meth:`~taskrl.tasks.base.TaskFamily.check_task`), or
         one per row ``(N, task_dim)``; deterministic: tanh of the mean, as the evaluation."""
         from taskrl.errors import TaskRLError
+        from taskrl.trainers.base import policy_rng
 
         if task is None:
             raise TaskRLError(f"{self.config.env} policies act for a task: pass task= a vector "
@@ -177,7 +178,7 @@ class HindsightTrainer:
         z = np.asarray(task, np.float32)
         z = self.family.check_task(z) if z.ndim <= 1 else np.stack(
             [self.family.check_task(row) for row in z])
-        gen = None if deterministic else (np.random.default_rng() if rng is None else rng)
+        gen = None if deterministic else policy_rng(rng)
 
         def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
             tasks = np.broadcast_to(z, (len(obs), z.shape[-1]))

@@ -37,6 +37,7 @@ from taskrl.distributions import (
     gaussian_entropy,
     gaussian_log_prob,
     gaussian_log_prob_from_noise,
+    sample_categorical,
 )
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 
@@ -125,10 +126,8 @@ class PPOAgent:
         """a ~ π(·|s) for ``obs (N, obs_dim)``: returns ``actions (N, act_dim)``,
         ``log_probs (N,)`` = log π(a|s) and ``values (N,)`` = V(s) (all float32)."""
         first, second, values = (np.asarray(x) for x in self._forward(self.state, obs))
-        if self.n_actions is not None:  # inverse-CDF draw from π = exp(log-probabilities)
-            cdf = np.cumsum(np.exp(second.astype(np.float64)), axis=-1)
-            u = rng.random((len(cdf), 1)) * cdf[:, -1:]
-            idx = np.minimum((cdf < u).sum(axis=-1), self.n_actions - 1)
+        if self.n_actions is not None:  # first: logits, second: log-probabilities
+            idx = sample_categorical(second, rng)
             log_probs = np.take_along_axis(second, idx[:, None], axis=-1)[:, 0]
             return (idx[:, None].astype(np.float32), log_probs.astype(np.float32),
                     values.astype(np.float32))

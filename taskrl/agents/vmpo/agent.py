@@ -42,6 +42,7 @@ from taskrl.agents.vmpo.losses import (
     vmpo_loss,
 )
 from taskrl.agents.vmpo.networks import VMPONetwork
+from taskrl.distributions import sample_categorical
 from taskrl.nets.microbatch import chunked_apply, chunked_vjp
 from taskrl.nets.normalizer import ObsNormState, init_obs_norm, maybe_normalize, update_obs_norm
 from taskrl.nets.popart import (
@@ -153,9 +154,7 @@ class VMPOAgent:
                 return np.argmax(mean, axis=-1)[:, None].astype(np.float32), core_state
             if rng is None:
                 raise ValueError("stochastic act() needs a numpy Generator")
-            cdf = np.cumsum(np.exp(np.asarray(std, np.float64)), axis=-1)
-            idx = np.minimum((cdf < rng.random((len(cdf), 1)) * cdf[:, -1:]).sum(axis=-1),
-                             self.net.n_actions - 1)
+            idx = sample_categorical(np.asarray(std), rng)
             return idx[:, None].astype(np.float32), core_state
         if deterministic:
             return mean, core_state
