@@ -6,7 +6,8 @@ Pairs (learner vs peer, env, default env-step budget):
     ppo-halfcheetah        taskrl PPO   vs Stable-Baselines3 PPO   HalfCheetah-v5        500k
     sac-halfcheetah        taskrl SAC   vs Stable-Baselines3 SAC   HalfCheetah-v5        100k
     vmpo-invertedpendulum  taskrl V-MPO vs taskrl PPO              InvertedPendulum-v5   100k
-    vmpo-hopper            taskrl V-MPO vs taskrl PPO              Hopper-v5             500k
+    vmpo-hopper            taskrl V-MPO vs taskrl PPO              Hopper-v5             1M
+    vmpo-halfcheetah       taskrl V-MPO vs taskrl PPO              HalfCheetah-v5        1M
     ppo-cartpole           taskrl PPO   vs Stable-Baselines3 PPO   CartPole-v1           100k
     ppo-acrobot            taskrl PPO   vs Stable-Baselines3 PPO   Acrobot-v1            300k
     vmpo-cartpole          taskrl V-MPO vs taskrl PPO              CartPole-v1           100k
@@ -16,7 +17,7 @@ Every run is a trial on a sweep backend (``taskrl.sweeps``, ``--jobs`` at a time
 run and its peer's run of the same seed are queued next to each other, so they share the
 machine's load. taskrl runs are ordinary ``taskrl train PRESET`` runs (presets ``ppo-hopper``,
 ``ppo-halfcheetah``, ``ppo-invertedpendulum``, ``vmpo-invertedpendulum``, ``vmpo-hopper``,
-``sac-halfcheetah``) with ``total_steps``, ``eval_every`` and ``eval_episodes`` set by this
+``vmpo-halfcheetah``, ``sac-halfcheetah``) with ``total_steps``, ``eval_every`` and ``eval_episodes`` set by this
 script; a V-MPO pair's PPO peer run is the same run as the PPO pair's when budgets match (it is
 trained once). Stable-Baselines3 runs get the taskrl preset's settings wherever SB3 has the
 same setting (the JSON lists each mapping and what could not be mapped) and are evaluated like
@@ -33,6 +34,10 @@ every checkpoint and the run's wall clock; per pair
   peer learned nothing). ``return_ratio_plain = T / P`` is given too when P > 0.
 - ``within_peer_seed_spread``: min over the peer's seeds <= T <= max over them
   (``at_least_peer_seed_min``: T >= that min).
+- ``kl_sigma_over_eps`` / ``kl_mu_over_eps`` (V-MPO pairs): KL_Σ / ε_Σ and KL_μ / ε_μ, each
+  run's learner mean after the first 10 % of training (``vmpo_variants.summarise_run``), then
+  the mean over seeds; the covariance bound counts as enforced when ``kl_sigma_over_eps`` ≤ 2
+  (``goal_kl_sigma_over_eps<=2``; issue 31 asks for it beside ``goal_return_ratio>=0.8``).
 - ``wallclock_ratio_vs_peer`` (SB3 pairs): mean wall clock of taskrl's runs / of SB3's runs,
   each the whole process (start-up, compilation, training and evaluation).
 
@@ -101,7 +106,8 @@ PAIRS = {p.name: p for p in (
     Pair("sac-halfcheetah", "HalfCheetah-v5", "sac-halfcheetah", "sb3-sac", 100_000),
     Pair("vmpo-invertedpendulum", "InvertedPendulum-v5", "vmpo-invertedpendulum",
          "ppo-invertedpendulum", 100_000),
-    Pair("vmpo-hopper", "Hopper-v5", "vmpo-hopper", "ppo-hopper", 500_000),
+    Pair("vmpo-hopper", "Hopper-v5", "vmpo-hopper", "ppo-hopper", 1_000_000),
+    Pair("vmpo-halfcheetah", "HalfCheetah-v5", "vmpo-halfcheetah", "ppo-halfcheetah", 1_000_000),
     Pair("ppo-cartpole", "CartPole-v1", "ppo-cartpole", "sb3-ppo", 100_000),
     Pair("ppo-acrobot", "Acrobot-v1", "ppo-acrobot", "sb3-ppo", 300_000),
     Pair("vmpo-cartpole", "CartPole-v1", "vmpo-cartpole", "ppo-cartpole", 100_000),
@@ -489,7 +495,15 @@ def run_summary(spec: RunSpec) -> dict[str, Any]:
 
     rows = [r for r in read_metrics(spec.run_dir) if r.get("eval_return") is not None]
     wall = json.loads((spec.run_dir / "wall.json").read_text())
-    return {"key": spec.key, "seed": spec.seed, "run_dir": str(spec.run_dir),
+    learner = {}
+    if spec.learner.startswith("vmpo-"):  # the KL bounds, against the preset's ε
+        from vmpo_variants import constraint_ratios
+
+        cfg = taskrl_config(spec.learner, [])
+        means = constraint_ratios(read_metrics(spec.run_dir), spec.steps, cfg.eps_alpha_sigma,
+                                  cfg.eps_alpha_mu)
+        learner = {k: means[k] for k in ("kl_sigma_over_eps", "kl_mu_over_eps")}
+    return {**learner, "key": spec.key, "seed": spec.seed, "run_dir": str(spec.run_dir),
             "config_digest": spec.digest, "wall_clock_s": wall["wall_s"],
             "final_env_steps": rows[-1]["env_steps"], "final_eval_return": rows[-1]["eval_return"],
             "checkpoints": [{"env_steps": r["env_steps"], "eval_return": r["eval_return"]}
@@ -543,6 +557,13 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
             row["peer_settings"] = settings[keys[0][1]]
         ratio = row["return_ratio_vs_peer"]
         row["goal_return_ratio>=0.9"] = None if ratio is None else ratio >= 0.9
+        if pair.learner.startswith("vmpo-"):
+            for name in ("kl_sigma_over_eps", "kl_mu_over_eps"):
+                vals = [r[name] for r in ours if r.get(name) is not None]
+                row[name] = float(np.mean(vals)) if len(vals) == len(ours) else None
+            kl = row["kl_sigma_over_eps"]
+            row["goal_return_ratio>=0.8"] = None if ratio is None else ratio >= 0.8
+            row["goal_kl_sigma_over_eps<=2"] = None if kl is None else kl <= 2
         if pair.sb3:
             row["goal_wallclock_ratio<=0.5"] = row["wallclock_ratio_vs_peer"] <= 0.5
         out[pair.name] = row
@@ -586,8 +607,8 @@ def markdown(res: dict[str, Any]) -> str:
     lines += ["",
              ("| pair | env | env steps | taskrl final (mean ± std) | peer | peer final "
               "(mean ± std, [min, max]) | random | return ratio | within peer spread | "
-              "wall clock taskrl / peer (s) | wall-clock ratio |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "wall clock taskrl / peer (s) | wall-clock ratio | KL_Σ / ε_Σ |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in res["pairs"].items():
         lines.append(
             f"| {name} | {r['env']} | {r['env_steps']} | {f(r['final_eval_return_mean'])} ± "
@@ -597,7 +618,7 @@ def markdown(res: dict[str, Any]) -> str:
             f"{f(r['random_policy_return'])} | {f(r['return_ratio_vs_peer'], 2)} | "
             f"{'yes' if r['within_peer_seed_spread'] else 'no'} | "
             f"{f(r['wall_clock_s_mean'], 0)} / {f(r['peer_wall_clock_s_mean'], 0)} | "
-            f"{f(r.get('wallclock_ratio_vs_peer'), 2)} |")
+            f"{f(r.get('wallclock_ratio_vs_peer'), 2)} | {f(r.get('kl_sigma_over_eps'), 2)} |")
     return "\n".join(lines)
 
 

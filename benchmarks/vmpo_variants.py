@@ -66,13 +66,12 @@ def _at(rows: list[dict[str, Any]], key: str, step: float) -> float | None:
     return float(vals[-1]) if vals else None
 
 
-def summarise_run(run_dir: Path) -> dict[str, Any]:
-    """One run's final and mean eval return and its learner's means after the first 10 %."""
-    cfg = load_config(run_dir)
-    rows = read_metrics(run_dir)
-    total = cfg.total_steps
-    evals = [r["eval_return"] for r in rows if "eval_return" in r]
-    late = [r for r in rows if r["env_steps"] > WARMUP_FRACTION * total and "kl_cov" in r]
+def constraint_ratios(rows: list[dict[str, Any]], total_steps: int, eps_alpha_sigma: float,
+                      eps_alpha_mu: float) -> dict[str, float | None]:
+    """KL_Σ / ε_Σ and KL_μ / ε_μ (thesis 003 Eq. 2.10-2.11), the E-step's effective sample
+    size over |D̃| and the policy std: means over the learner rows of ``metrics.jsonl`` after
+    the first 10 % of ``total_steps`` (None where a run logged none)."""
+    late = [r for r in rows if r["env_steps"] > WARMUP_FRACTION * total_steps and "kl_cov" in r]
 
     def mean(key: str) -> float | None:
         vals = [r[key] for r in late if key in r]
@@ -80,11 +79,22 @@ def summarise_run(run_dir: Path) -> dict[str, Any]:
 
     kl_cov, kl_mu, ess, top = mean("kl_cov"), mean("kl_mean"), mean("e_step_ess"), mean("top_count")
     return {
-        "final_return": float(evals[-1]), "mean_eval_return": float(np.mean(evals)),
-        "kl_sigma_over_eps": None if kl_cov is None else kl_cov / cfg.eps_alpha_sigma,
-        "kl_mu_over_eps": None if kl_mu is None else kl_mu / cfg.eps_alpha_mu,
+        "kl_sigma_over_eps": None if kl_cov is None else kl_cov / eps_alpha_sigma,
+        "kl_mu_over_eps": None if kl_mu is None else kl_mu / eps_alpha_mu,
         "e_step_ess_fraction": None if ess is None or not top else ess / top,
         "policy_std": mean("policy_std"),
+    }
+
+
+def summarise_run(run_dir: Path) -> dict[str, Any]:
+    """One run's final and mean eval return and its learner's means after the first 10 %."""
+    cfg = load_config(run_dir)
+    rows = read_metrics(run_dir)
+    total = cfg.total_steps
+    evals = [r["eval_return"] for r in rows if "eval_return" in r]
+    return {
+        "final_return": float(evals[-1]), "mean_eval_return": float(np.mean(evals)),
+        **constraint_ratios(rows, total, cfg.eps_alpha_sigma, cfg.eps_alpha_mu),
         "multipliers": {k: [_at(rows, k, f * total) for f in TRAJECTORY_AT]
                         for k in ("eta", "alpha_mu", "alpha_sigma")},
         "env_steps": int(rows[-1]["env_steps"]),

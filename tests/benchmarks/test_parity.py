@@ -47,9 +47,11 @@ def test_plan_shares_the_ppo_run_of_two_pairs(tmp_path: Path) -> None:
     assert len(runs) == 4
 
 
-def _finish(spec: parity.RunSpec, final: float, wall: float) -> None:
+def _finish(spec: parity.RunSpec, final: float, wall: float,
+            learner_rows: tuple[dict[str, float], ...] = ()) -> None:
     spec.run_dir.mkdir(parents=True)
-    rows = [{"env_steps": 0, "eval_return": 0.0}, {"env_steps": spec.steps, "eval_return": final}]
+    rows = [{"env_steps": 0, "eval_return": 0.0}, *learner_rows,
+            {"env_steps": spec.steps, "eval_return": final}]
     (spec.run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     (spec.run_dir / "wall.json").write_text(json.dumps({"wall_s": wall}))
 
@@ -136,3 +138,28 @@ def test_pairs_not_run_keep_their_rows(tmp_path: Path) -> None:
     again = parity.carried_over({"meta": {"date": "2026-12-22"}, "pairs": out}, [], parity.PAIRS)
     assert again["sac-halfcheetah"]["carried_from"]["date"] == "2026-12-16"
     assert parity.carried_over(None, [], parity.PAIRS) == {}
+
+
+def test_a_vmpo_row_reports_its_kl_bounds_after_the_first_tenth(tmp_path: Path) -> None:
+    """``kl_sigma_over_eps``: each V-MPO run's mean KL_Σ / ε_Σ over its learner rows after 10 %
+    of the budget (the row at 5 % is skipped), then the mean over seeds; ≤ 2 counts as held."""
+    pair = parity.PAIRS["vmpo-hopper"]
+    eps_sigma = parity.taskrl_config("vmpo-hopper", []).eps_alpha_sigma
+    eps_mu = parity.taskrl_config("vmpo-hopper", []).eps_alpha_mu
+    runs, per_pair = parity.plan_runs([pair], {pair.name: 1000}, [0, 1], tmp_path)
+    for key, spec in runs.items():
+        learner = ({"env_steps": 50, "kl_cov": 100 * eps_sigma, "kl_mean": eps_mu},
+                   {"env_steps": 500, "kl_cov": (1 + spec.seed) * eps_sigma,
+                    "kl_mean": 0.5 * eps_mu},
+                   {"env_steps": 900, "kl_cov": (2 + spec.seed) * eps_sigma,
+                    "kl_mean": 0.5 * eps_mu}) if "vmpo" in key else ()
+        _finish(spec, 300.0, 1.0, learner)
+    row = parity.summarise([pair], runs, per_pair, 1, {})[pair.name]
+    assert [r["kl_sigma_over_eps"] for r in row["runs"]] == pytest.approx([1.5, 2.5])
+    assert row["kl_sigma_over_eps"] == pytest.approx(2.0)
+    assert row["kl_mu_over_eps"] == pytest.approx(0.5)
+    assert row["goal_kl_sigma_over_eps<=2"] is True
+    assert row["goal_return_ratio>=0.8"] is True  # equal returns: ratio 1
+    assert "kl_sigma_over_eps" not in row["peer_runs"][0]  # PPO has no such bound
+    assert "| 2.00 |" in parity.markdown({"seeds": [0, 1], "eval_episodes": 1, "jobs": 1,
+                                          "backend": "local", "pairs": {pair.name: row}})
