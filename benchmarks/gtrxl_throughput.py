@@ -130,7 +130,8 @@ def _learner_batch(seed: int = 0):
     return x, memory, valid, resets
 
 
-def _jax_learner(rel_pos: str = "shift", precision: str | None = None, microbatches: int = 1):
+def _jax_learner(rel_pos: str = "shift", precision: str | None = None, microbatches: int = 1,
+                 scan_layers: bool = True):
     """Returns ``(update, forward)`` closures, each running one call to completion.
 
     ``microbatches`` k > 1: the V-MPO learner's way with ``learner_microbatches=k``
@@ -145,7 +146,8 @@ def _jax_learner(rel_pos: str = "shift", precision: str | None = None, microbatc
     from taskrl.nets.gtrxl import GTrXL
     from taskrl.nets.microbatch import chunked_apply, chunked_vjp
 
-    model = GTrXL(L, D, H, MLP_RATIO, M, rel_pos=rel_pos)  # type: ignore[arg-type]
+    model = GTrXL(L, D, H, MLP_RATIO, M, rel_pos=rel_pos,  # type: ignore[arg-type]
+                  scan_layers=scan_layers)
     x, memory, valid, resets = map(jnp.asarray, _learner_batch())
     params = model.init(jax.random.key(0), x, memory, valid, resets)
     opt = optax.adam(1e-4)
@@ -277,6 +279,8 @@ def _torch_learner():
 MICRO = "shift, 4 micro-batches"
 """The variant the thesis-size presets train with (``learner_microbatches=4``): the learner's
 figure ``learner_seconds_per_update``; ``shift`` is the same update in one batch."""
+LOOP = "shift, layers as a Python loop (no nn.scan)"
+"""``shift`` with ``GTrXL(scan_layers=False)``: the scanned layers against the loop."""
 
 ONEDNN_FLAGS = "--xla_cpu_use_onednn=true"
 """XLA:CPU with oneDNN for dots (and the fusions oneDNN takes), the learner variant that
@@ -289,6 +293,7 @@ def _learner_variants(with_torch: bool, variants: bool) -> dict[str, dict]:
         "shift": {"kind": "shift", "env": {}},
         MICRO: {"kind": "shift-mb4", "env": {}},
         "shift, oneDNN": {"kind": "shift", "env": {"XLA_FLAGS": ONEDNN_FLAGS}},
+        LOOP: {"kind": "shift-loop", "env": {}},
     }
     if variants:
         out["table"] = {"kind": "table", "env": {}}
@@ -307,12 +312,15 @@ def _worker(kind: str) -> int:
     else:
         rel_pos = "table" if kind == "table" else "shift"
         update, forward = _jax_learner(rel_pos, "float32" if kind == "shift-f32" else None,
-                                       4 if kind == "shift-mb4" else 1)
+                                       4 if kind == "shift-mb4" else 1,
+                                       scan_layers=kind != "shift-loop")
         import jax
 
         version = jax.__version__
+    t0 = time.perf_counter()
     update()
-    print(json.dumps({"ready": True, "version": version}), flush=True)
+    print(json.dumps({"ready": True, "version": version,
+                      "first_update_s": time.perf_counter() - t0}), flush=True)
     for line in sys.stdin:
         fn = forward if line.strip() == "fwd" and forward is not None else update
         t0, c0 = time.perf_counter(), time.process_time()
@@ -329,6 +337,7 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
     specs = _learner_variants(with_torch, variants)
     procs: dict[str, subprocess.Popen] = {}
     versions: dict[str, str] = {}
+    first: dict[str, float | None] = {}
     try:
         for name, spec in specs.items():
             procs[name] = subprocess.Popen(
@@ -343,6 +352,7 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
                     continue
                 raise RuntimeError(f"learner worker {name!r} failed to start")
             versions[name] = json.loads(line)["version"]
+            first[name] = json.loads(line).get("first_update_s")
 
         def ask(name: str, what: str = "update") -> dict:
             proc = procs[name]
@@ -371,6 +381,7 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
             "seconds_per_update_min": min(wall[name]),
             "cpu_seconds_per_update": _median(cpu[name]),
             "samples_per_s": B * T / _median(wall[name]),
+            "first_update_s": first[name],
             "env": specs[name]["env"],
         }
         for name in procs
@@ -395,6 +406,8 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
         res["micro_over_torch_paired_median"] = res["over_torch_paired_median"][MICRO]
         res["micro_over_one_batch_paired_median"] = _median(
             [a / b for a, b in zip(wall[MICRO], wall["shift"], strict=True)])
+    res["scan_over_loop_paired_median"] = _median(
+        [a / b for a, b in zip(wall["shift"], wall[LOOP], strict=True)])
     return res
 
 
@@ -502,13 +515,16 @@ def _markdown(res: dict) -> str:
          "one loop, so **ratios within a table are comparable; absolute times depend on the "
          "load**."),
         "",
-        "| learner | s / update (median) | min | CPU-s / update | samples/s |",
-        "| --- | --- | --- | --- | --- |",
+        ("| learner | s / update (median) | min | CPU-s / update | samples/s | first update "
+         "(compile) s |"),
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in lr["variants"].items():
+        first = r.get("first_update_s")
         lines.append(
             f"| {name} | {r['seconds_per_update']:.3f} | {r['seconds_per_update_min']:.3f} | "
-            f"{r['cpu_seconds_per_update']:.2f} | {r['samples_per_s']:.0f} |"
+            f"{r['cpu_seconds_per_update']:.2f} | {r['samples_per_s']:.0f} | "
+            f"{'—' if first is None else f'{first:.1f}'} |"
         )
     met = "met" if res["learner_goal_met"] else "not met"
     torch_s = res.get("torch_eager_seconds_per_update")
@@ -527,6 +543,9 @@ def _markdown(res: dict) -> str:
             f"{MICRO} / PyTorch eager: paired median {lr['micro_over_torch_paired_median']:.2f}x, "
             f"/ one batch: {lr['micro_over_one_batch_paired_median']:.2f}x."
         )
+    if "scan_over_loop_paired_median" in lr:
+        lines.append(f"Layers under `nn.scan` (shift) / the same layers as a Python loop: paired "
+                     f"median {lr['scan_over_loop_paired_median']:.2f}x the time.")
     if res.get("flags"):
         lines += ["", "| learner, subprocess | s / update | CPU-s | load before |",
                   "| --- | --- | --- | --- |"]

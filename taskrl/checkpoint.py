@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -64,18 +65,22 @@ class CheckpointError(TaskRLError):
 
 
 def verify_checkpoint(path: Path, template: dict[str, np.ndarray],
-                      template_meta: dict[str, Any]) -> tuple[dict[str, np.ndarray],
-                                                              dict[str, Any]]:
+                      template_meta: dict[str, Any],
+                      upgrade: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]
+                      | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Load ``path`` and check it against a trainer's own state: the header's counters (its
     ``env_steps`` equal to the step in the file name), the array names, and every array's
     shape and dtype (``env/*`` snapshots: dtype only, their size can follow the env's state).
-    Returns what :func:`load_checkpoint` returns; raises :class:`CheckpointError` saying what
-    does not fit."""
+    ``upgrade``: applied to the arrays first (a trainer's conversion of an older layout, e.g.
+    ``VMPOTrainer.upgrade_checkpoint_arrays``). Returns what :func:`load_checkpoint` returns
+    (upgraded); raises :class:`CheckpointError` saying what does not fit."""
     name = Path(path).name
     try:
         arrays, meta = load_checkpoint(path)
     except CheckpointError as exc:
         raise CheckpointError(f"{name}: unreadable ({exc.reason})") from exc
+    if upgrade is not None:
+        arrays = upgrade(arrays)
 
     def bad(why: str) -> CheckpointError:
         return CheckpointError(f"{name}: {why}")

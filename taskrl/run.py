@@ -215,7 +215,9 @@ class Run:
         skipped: list[tuple[Path, str]] = []
         for path in reversed(ckpts):
             try:
-                arrays, meta = verify_checkpoint(path, template, template_meta)
+                arrays, meta = verify_checkpoint(
+                    path, template, template_meta,
+                    getattr(self.trainer, "upgrade_checkpoint_arrays", None))
             except CheckpointError as exc:
                 skipped.append((path, str(exc)))
                 continue

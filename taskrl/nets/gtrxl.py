@@ -46,7 +46,7 @@ Shapes: ``B`` batch, ``T`` segment length, ``M`` memory length, ``K = M + T``, `
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import flax.linen as nn
 import jax
@@ -209,7 +209,10 @@ class RelMultiHeadAttention(nn.Module):
 class GTrXLLayer(nn.Module):
     """One GTrXL layer (thesis 003, Eq. 2.20).
 
-    ``ctx: (B, M + T, D)`` is ``[sg(M), E]``, the layer's memory and input; returns ``(B, T, D)``.
+    ``e: (B, T, D)`` is the layer's input, ``memory: (B, M, D)`` its input at the ``M`` steps
+    before the segment; attends over ``[sg(M), E]`` and returns ``(out: (B, T, D), next
+    memory: (B, M, D))``, the last ``M`` rows of ``[M, E]``. The (carry, per-layer input) ->
+    (carry, per-layer output) signature is what :func:`flax.linen.scan` scans over layers.
     """
 
     num_heads: int
@@ -219,9 +222,10 @@ class GTrXLLayer(nn.Module):
     rel_pos: RelPos = "shift"
 
     @nn.compact
-    def __call__(self, ctx: jax.Array, bias: jax.Array) -> jax.Array:
-        d = ctx.shape[-1]
-        e = ctx[:, self.memory_len :]
+    def __call__(self, e: jax.Array, memory: jax.Array, bias: jax.Array
+                 ) -> tuple[jax.Array, jax.Array]:
+        d, t = e.shape[-1], e.shape[1]
+        ctx = jnp.concatenate([memory, e], axis=1)
         h = nn.LayerNorm(name="ln_attn")(ctx)
         y_hat = RelMultiHeadAttention(self.num_heads, self.memory_len, self.rel_pos, name="mha")(
             h, bias
@@ -229,7 +233,56 @@ class GTrXLLayer(nn.Module):
         y_bar = GRUGate(self.gate_bias, name="gate_mha")(e, nn.relu(y_hat))
         ff = nn.LayerNorm(name="ln_mlp")(y_bar)
         ff = nn.Dense(d, name="mlp_out")(nn.relu(nn.Dense(self.mlp_ratio * d, name="mlp_in")(ff)))
-        return GRUGate(self.gate_bias, name="gate_mlp")(y_bar, ff)
+        return GRUGate(self.gate_bias, name="gate_mlp")(y_bar, ff), ctx[:, t:]
+
+
+SCANNED_LAYERS = "layers"
+"""Name of the scanned layer stack in the params: ``params[...]["layers"]`` holds every
+layer's parameters stacked on a leading axis of size ``num_layers``."""
+
+
+def _is_gtrxl(tree: dict[str, Any], keys: list[str]) -> bool:
+    return "embed" in tree and all(k in tree for k in keys)
+
+
+def _map_gtrxl_dicts(tree: Any, convert: Any, keys: list[str]) -> Any:
+    """``tree`` with ``convert`` applied to every dict holding a GTrXL's params (an ``embed``
+    entry beside ``keys``), recursing through dicts, lists, tuples and NamedTuples."""
+    if isinstance(tree, dict):
+        out = {k: _map_gtrxl_dicts(v, convert, keys) for k, v in tree.items()}
+        return convert(out) if _is_gtrxl(out, keys) else out
+    if isinstance(tree, tuple) and hasattr(tree, "_fields"):  # NamedTuple (optax states)
+        return type(tree)(*(_map_gtrxl_dicts(v, convert, keys) for v in tree))
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(_map_gtrxl_dicts(v, convert, keys) for v in tree)
+    return tree
+
+
+def stack_layer_params(tree: Any, num_layers: int) -> Any:
+    """Per-layer GTrXL parameters (``layer_0`` ... ``layer_{L-1}``, the loop layout) stacked
+    into the scanned layout (``layers``, a leading layer axis), wherever a GTrXL's params sit
+    in ``tree``: the params, their target copy, optimiser moments that mirror them. Used to
+    read checkpoints written before the layers were scanned."""
+    names = [f"layer_{i}" for i in range(num_layers)]
+
+    def convert(d: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in d.items() if k not in names}
+        out[SCANNED_LAYERS] = jax.tree.map(lambda *xs: jnp.stack(xs), *[d[n] for n in names])
+        return out
+
+    return _map_gtrxl_dicts(tree, convert, names)
+
+
+def unstack_layer_params(tree: Any, num_layers: int) -> Any:
+    """The inverse of :func:`stack_layer_params`: scanned ``layers`` split into ``layer_i``."""
+
+    def convert(d: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in d.items() if k != SCANNED_LAYERS}
+        for i in range(num_layers):
+            out[f"layer_{i}"] = jax.tree.map(lambda x, i=i: x[i], d[SCANNED_LAYERS])
+        return out
+
+    return _map_gtrxl_dicts(tree, convert, [SCANNED_LAYERS])
 
 
 class GTrXL(nn.Module):
@@ -260,6 +313,10 @@ class GTrXL(nn.Module):
     """LayerNorm on the raw inputs before the input projection (thesis 003 App. C)."""
     rel_pos: RelPos = "shift"
     """Relative-position formulation: ``"shift"`` (skewed scores) or ``"table"``."""
+    scan_layers: bool = True
+    """Layers under :func:`flax.linen.scan` (params stacked under ``layers``, the layer body
+    compiled once); False: a Python loop of ``layer_0`` ... (the layout before scanning,
+    :func:`stack_layer_params` converts it). Both compute the same function."""
 
     def initial_memory(self, batch: int) -> tuple[jax.Array, jax.Array]:
         """Empty memory: ``(zeros (L, B, M, D), all-False (B, M))``. Needs no params."""
@@ -272,22 +329,24 @@ class GTrXL(nn.Module):
     ) -> tuple[jax.Array, jax.Array, jax.Array]:
         if self.d_model % self.num_heads:
             raise ValueError(f"d_model {self.d_model} not divisible by {self.num_heads} heads")
-        t = x.shape[1]
         mask, new_valid = attention_mask(memory_valid, resets, self.memory_len)
         bias = jnp.where(mask, 0.0, _NEG)[:, None]  # (B, 1, T, K), shared by all layers
         memory = jax.lax.stop_gradient(jnp.where(memory_valid[None, :, :, None], memory, 0.0))
         if self.input_layer_norm:
             x = nn.LayerNorm(name="ln_in")(x)
         e = nn.Dense(self.d_model, name="embed")(x)
-        new_memory = []
-        for i in range(self.num_layers):
-            ctx = jnp.concatenate([memory[i], e], axis=1)
-            new_memory.append(ctx[:, t:])
-            e = GTrXLLayer(
-                self.num_heads, self.mlp_ratio, self.memory_len, self.gate_bias, self.rel_pos,
-                name=f"layer_{i}",
-            )(ctx, bias)
-        new_memory = jnp.where(new_valid[None, :, :, None], jnp.stack(new_memory), 0.0)
+        layer = (self.num_heads, self.mlp_ratio, self.memory_len, self.gate_bias, self.rel_pos)
+        if self.scan_layers:  # one layer body compiled once, scanned over the stacked params
+            stack = nn.scan(GTrXLLayer, variable_axes={"params": 0}, split_rngs={"params": True},
+                            in_axes=(0, nn.broadcast), length=self.num_layers)
+            e, new_memory = stack(*layer, name=SCANNED_LAYERS)(e, memory, bias)
+        else:
+            per_layer = []
+            for i in range(self.num_layers):
+                e, m_i = GTrXLLayer(*layer, name=f"layer_{i}")(e, memory[i], bias)
+                per_layer.append(m_i)
+            new_memory = jnp.stack(per_layer)
+        new_memory = jnp.where(new_valid[None, :, :, None], new_memory, 0.0)
         return e, jax.lax.stop_gradient(new_memory), new_valid
 
     def step(

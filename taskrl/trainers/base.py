@@ -26,7 +26,10 @@ class Trainer(Protocol):
         """JSON-serialisable counters and RNG states."""
 
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-        """Restore from :meth:`state_arrays` / :meth:`state_meta`."""
+        """Restore from :meth:`state_arrays` / :meth:`state_meta`. A trainer whose layout
+        changed may also define ``upgrade_checkpoint_arrays(arrays) -> arrays``, which
+        :class:`~taskrl.run.Run` applies to a checkpoint before checking it (V-MPO: GTrXL
+        params of the per-layer layout)."""
 
     def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
                       task: Any = None) -> Any:

@@ -52,7 +52,13 @@ import numpy as np
 from taskrl.agents.vmpo.agent import VMPOAgent, state_batch_axis
 from taskrl.agents.vmpo.hyperparams import VMPOHyperparams
 from taskrl.agents.vmpo.networks import MIN_STD, VMPONetwork, softplus_inverse
-from taskrl.checkpoint import arrays_to_leaves, leaves_to_arrays, prefixed, unprefixed
+from taskrl.checkpoint import (
+    AGENT_PREFIX,
+    arrays_to_leaves,
+    leaves_to_arrays,
+    prefixed,
+    unprefixed,
+)
 from taskrl.config import VMPOConfig, section
 from taskrl.data.segment_replay import SegmentReplay
 from taskrl.errors import TaskRLError
@@ -380,6 +386,25 @@ class VMPOTrainer:
         return {"env_steps": self.env_steps, "loops": self.loops,
                 "learner_steps": self.learner_steps, "rng": self.rng.bit_generator.state,
                 "envs": self.sampler.state_meta()}
+
+    def upgrade_checkpoint_arrays(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A GTrXL checkpoint of the per-layer layout (``layer_0`` ..., written before the
+        layers were scanned) in the scanned one (:func:`~taskrl.nets.gtrxl.stack_layer_params`);
+        any other checkpoint unchanged."""
+        from taskrl.agents.state import state_from_leaves, state_to_leaves
+        from taskrl.nets.gtrxl import stack_layer_params, unstack_layer_params
+
+        leaves = arrays_to_leaves(arrays)
+        if self.config.core != "gtrxl" or len(leaves) == len(self.agent.state_leaves()):
+            return arrays
+        layers = self.config.core_layers
+        legacy = unstack_layer_params(self.agent.state, layers)
+        try:
+            old = state_from_leaves(legacy, leaves)
+        except ValueError:
+            return arrays  # another config: verify_checkpoint says what does not fit
+        upgraded = leaves_to_arrays(state_to_leaves(stack_layer_params(old, layers)))
+        return {**{k: v for k, v in arrays.items() if not k.startswith(AGENT_PREFIX + "/")}, **upgraded}
 
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self.agent.load_state_leaves(arrays_to_leaves(arrays))

@@ -92,6 +92,25 @@ def _learner_batch(rng: np.random.Generator, b: int, n: int) -> dict[str, np.nda
     }
 
 
+def _gradient_at_float_noise(agent: VMPOAgent) -> list[np.ndarray]:
+    """Per leaf of ``(params, multipliers, popart)``: True where the network parameter's RMS
+    gradient over the steps taken (Adam's second moment, bias-corrected) is below 1e-6, i.e.
+    at float32 summation noise, where Adam's ``m / (√v + ε)`` amplifies a different summation
+    order into a step of either sign; the multipliers and PopArt are all False."""
+    import optax
+
+    params = agent.state.params
+    adam = next(s for s in jax.tree_util.tree_leaves(
+        agent.state.opt_state, is_leaf=lambda s: isinstance(s, optax.ScaleByAdamState))
+        if isinstance(s, optax.ScaleByAdamState)
+        and jax.tree_util.tree_structure(s.nu[0]) == jax.tree_util.tree_structure(params))
+    steps = int(adam.count)
+    floor = [np.sqrt(np.asarray(nu) / (1 - 0.999**steps)) < 1e-6
+             for nu in jax.tree_util.tree_leaves(adam.nu[0])]
+    rest = jax.tree_util.tree_leaves((agent.state.multipliers, agent.state.popart))
+    return floor + [np.zeros(np.shape(x), bool) for x in rest]
+
+
 @pytest.mark.parametrize("core", sorted(CORES))
 def test_microbatched_learner_step_equals_the_full_batch_step(core):
     """Two learner steps with ``learner_microbatches`` 2 and 4 give the parameters, the
@@ -99,7 +118,9 @@ def test_microbatched_learner_step_equals_the_full_batch_step(core):
     order aside), from a core state with history in it (GTrXL memory is batch axis 1).
     Adam turns float noise in a near-zero gradient entry into up to a few % of a step
     (lr 1e-4), so parameters are compared to 2e-5; a wrong gradient moves entries by ≈ lr
-    per step. tests/nets/test_microbatch.py compares the gradients themselves."""
+    per step. Entries whose gradient is at float noise itself (RMS < 1e-6; the scanned
+    GTrXL's layer-0 W_R has one, ≈ 4e-9, that Adam turns into 0.4 of a step) are only held
+    to Adam's largest step. tests/nets/test_microbatch.py compares the gradients themselves."""
     net = VMPONetwork(ACT, core, CORES[core], head_hidden=16, num_tasks=K)
     rng = np.random.default_rng(0)
     b, n = 8, 5
@@ -108,22 +129,27 @@ def test_microbatched_learner_step_equals_the_full_batch_step(core):
     core_state = warm.initial_core_state(b)
     _, core_state = warm.act(rng.normal(size=(b, OBS)).astype(np.float32), core_state,
                              np.zeros(b, bool), rng)
-    results = {}
+    results, agents = {}, {}
     for k in (1, 2, 4):
         ag = VMPOAgent(OBS, ACT, net, VMPOHyperparams(learner_microbatches=k,
                                                      multiplier_lr=1e-2), seed=0)
         infos = [ag.learn(batch, core_state) for batch in batches]
         results[k] = (jax.tree_util.tree_leaves((ag.state.params, ag.state.multipliers,
                                                  ag.state.popart)), infos)
+        agents[k] = ag
     leaves1, infos1 = results[1]
+    noise = _gradient_at_float_noise(agents[1])
     moved = max(float(np.max(np.abs(np.asarray(a) - np.asarray(c)))) for a, c in zip(
         leaves1, jax.tree_util.tree_leaves(VMPOAgent(OBS, ACT, net, VMPOHyperparams(), 0)
                                            .state.params), strict=False))
     assert moved > 1e-5  # the steps changed the parameters
     for k in (2, 4):
         leaves, infos = results[k]
-        for a, c in zip(leaves1, leaves, strict=True):
-            np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=2e-5)
+        for a, c, floor in zip(leaves1, leaves, noise, strict=True):
+            a, c = np.asarray(a), np.asarray(c)
+            np.testing.assert_allclose(c[~floor], a[~floor], rtol=1e-4, atol=2e-5)
+            # gradient ≈ 0: Adam may turn its float noise into any step up to ≈ lr
+            assert np.all(np.abs(c[floor] - a[floor]) <= 2 * 2 * 1e-4)
         for i1, ik in zip(infos1, infos, strict=True):
             assert ik["loss"] == pytest.approx(i1["loss"], rel=1e-4, abs=1e-6)
             assert ik["top_count"] == i1["top_count"]
