@@ -9,7 +9,9 @@ fills from ``benchmarks/results/*.json``, so a number cannot drift from its file
 
 - ``{{NAME:path.to.value}}`` / ``{{NAME:path.to.value|FORMAT}}``: one value of
   ``results/NAME.json``; ``path`` is dot-separated keys (list indices as numbers); ``FORMAT`` a
-  Python format spec (``.2f``, ``+.1f``, ``.0%``); ``|ratio`` writes ``2.23×``.
+  Python format spec (``.2f``, ``+.1f``, ``.0%``); ``|ratio`` writes ``2.23×``, ``|min`` a
+  number of seconds as minutes (``19 min``, ``4.4 min``). A negative number is written with the
+  minus sign U+2212, as the prose has it.
 - ``{{table:NAME}}``: the body of ``results/NAME.md`` (the table the benchmark wrote beside its
   JSON, without its meta block), then one line with the run's command, date, commit and wall
   clock from the JSON's ``meta``.
@@ -67,14 +69,23 @@ def lookup(data: Any, path: str) -> Any:
     return node
 
 
+MINUS = "\u2212"
+"""A negative number's sign as typeset (U+2212 MINUS SIGN), as the hand-written prose has it."""
+
+
 def format_value(value: Any, spec: str | None) -> str:
     if spec == "ratio":
         return f"{value:.2f}×"
+    if spec == "min":  # seconds as minutes: "19 min", "4.4 min"
+        minutes = value / 60
+        return f"{minutes:.0f} min" if minutes >= 10 else f"{minutes:.1f} min"
     if spec:
-        return format(value, spec)
-    if isinstance(value, float):
-        return f"{value:.3g}"
-    return str(value)
+        text = format(value, spec)
+    elif isinstance(value, float):
+        text = f"{value:.3g}"
+    else:
+        return str(value)
+    return MINUS + text[1:] if isinstance(value, (int, float)) and text.startswith("-") else text
 
 
 def meta_line(data: dict[str, Any]) -> str:

@@ -32,6 +32,9 @@ def test_fields_fill_from_results_and_name_what_is_missing(tmp_path, monkeypatch
     assert text.startswith("v 1.23 n 2 r 1.23×\n| a |\n|---|\n| 1 |\n\n")
     assert "_`python benchmarks/b.py` — 2026-12-24, commit abcdef0, 2 min_" in text
     assert "| run |" not in text
+    (tmp_path / "c.json").write_text(json.dumps({"neg": -0.5, "exp": 5e-06, "s": [1130, 264]}))
+    assert render.render("{{c:neg|+.1f}} {{c:neg}} {{c:exp|.0e}} {{c:s.0|min}} {{c:s.1|min}}"
+                         ) == "\u22120.5 \u22120.5 5e-06 19 min 4.4 min"
     for bad, why in [("{{nofile:x}}", "no results file benchmarks/results/nofile.json"),
                      ("{{b:x.z}}", "no key 'z'"), ("{{b:x.y.5}}", "no item '5'"),
                      ("{{table:nomd}}", "no results")]:
