@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from taskrl.registry import SWEEP_BACKENDS
 from taskrl.sweeps import Trial, TrialState, run_trials
@@ -29,15 +30,16 @@ def needs_steps(run_dir: Path, steps: int) -> bool:
     return bool(rows) and rows[-1]["env_steps"] < steps
 
 
-def run_queue(trials: Sequence[Trial], jobs: int, backend: str = "local") -> None:
+def run_queue(trials: Sequence[Trial], jobs: int, backend: str = "local") -> list[Any]:
     """Run ``trials`` ``jobs`` at a time; at the first failure stop the others and exit with a
-    one-line error."""
+    one-line error. Returns the finished trials' results (``wall_s``: each one's wall clock)."""
     if not trials:
-        return
+        return []
     results = run_trials(SWEEP_BACKENDS.make(backend, jobs=jobs), trials, fail_fast=True)
     failed = [r for r in results if r.state is not TrialState.DONE]
     if failed:
         raise SystemExit(f"run failed: {failed[0].trial.name} ({failed[0].error})")
+    return list(results)
 
 
 __all__ = ["Trial", "needs_steps", "resume_command", "run_queue", "train_command"]

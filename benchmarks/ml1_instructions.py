@@ -15,7 +15,11 @@ sees) with the stochastic policy, 3 trials per episode. Per arm:
 
 and ``success_ratio_demo_vs_rewards`` / ``success_ratio_language_vs_rewards``: the final mean test
 success of the arm over rewards-only's (denominator floored at 0.01). The thesis' claim holds
-here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. Writes
+here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``goal_probe`` per arm
+(``--probe-episodes``): the held-out R² of the hidden goal decoded from each seed's core features
+at every trial start (:mod:`taskrl.analysis.goal_probe`), beside an untrained network's; and
+``wall_clock_s_per_million_env_steps``, the mean wall clock of the runs this invocation trained
+per million env steps (``--jobs`` at a time), to size a run. Writes
 ``benchmarks/results/<--name>.{json,md}``.
 
     python benchmarks/ml1_instructions.py --task reach --steps 3000000 --seeds 3 --jobs 2
@@ -61,6 +65,20 @@ def summarise_arm(run_dirs: list[Path]) -> dict[str, Any]:
     return out
 
 
+def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
+    """The goal probe (:mod:`taskrl.analysis.goal_probe`) of each seed's final checkpoint on
+    the test goals; per trial start the mean over seeds of the held-out R² (trained network,
+    untrained network, shuffled goals) and the per-seed values."""
+    from taskrl.analysis.goal_probe import probe_run
+
+    per_seed = [probe_run(d, "test", episodes)["trials"] for d in run_dirs]
+    out: dict[str, Any] = {"episodes": episodes, "per_seed": per_seed}
+    for key in ("r2", "r2_untrained", "r2_shuffled_goals"):
+        out[f"{key}_mean"] = [float(np.mean([s[k][key] for s in per_seed]))
+                              for k in range(len(per_seed[0]))]
+    return out
+
+
 def success_ratio(arm: float, rewards: float) -> float:
     """Final test success of an arm over rewards-only's, the denominator floored at 0.01."""
     return float(arm / max(rewards, RATIO_FLOOR))
@@ -76,6 +94,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--extra", action="append", default=[], metavar="key=value")
+    p.add_argument("--probe-episodes", type=int, default=50,
+                   help="test-goal episodes of the goal probe per run (0: no probe)")
     p.add_argument("--root", default=None, help="run dirs (default runs/bench-<--name>)")
     p.add_argument("--name", default=None, help="results name (default ml1_instructions_<task>)")
     p.add_argument("--out-dir", default=None, help="results dir (default benchmarks/results)")
@@ -95,11 +115,18 @@ def main(argv: list[str] | None = None) -> None:
                 todo.append(resume_command(d))
             elif not (d / "checkpoints").exists():
                 todo.append(train_command(f"ml1-{args.task}-{mode}{args.suffix}", s, overrides, d))
-    run_queue(todo, args.jobs)
+    finished = run_queue(todo, args.jobs)
     arms = {mode: summarise_arm(dirs[mode]) for mode in modes}
+    if args.probe_episodes:
+        for mode in modes:
+            arms[mode]["goal_probe"] = probe_arm(dirs[mode], args.probe_episodes)
+    walls = [r.wall_s for r in finished if r.wall_s]
     res: dict[str, Any] = {"task": args.task, "suffix": args.suffix, "env_steps": args.steps,
                            "seeds": args.seeds, "eval_every": args.eval_every, "extra": args.extra,
-                           "runs_trained_by_this_invocation": len(todo), "arms": arms}
+                           "runs_trained_by_this_invocation": len(todo), "jobs": args.jobs,
+                           "wall_clock_s_per_million_env_steps": (
+                               float(np.mean(walls)) / args.steps * 1e6 if walls else None),
+                           "arms": arms}
     if "rewards" in arms:
         base = arms["rewards"]["final_test_success"]["mean"]
         for mode in ("demo", "language"):
@@ -110,13 +137,20 @@ def main(argv: list[str] | None = None) -> None:
     for mode, a in arms.items():
         t, tr = a["final_test_success"], a["final_train_success"]
         ratio = res.get(f"success_ratio_{mode}_vs_rewards")
+        probe = a.get("goal_probe")
+        r2 = "—" if probe is None else (f"{probe['r2_mean'][0]:.2f} (untrained "
+                                        f"{probe['r2_untrained_mean'][0]:.2f})")
         rows.append([mode, a["seeds"], f"{t['mean']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}]",
-                     f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}"])
+                     f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}", r2])
     lines = [(f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
              "trial success of the stochastic policy at the last evaluation (95 % bootstrap "
              "interval over seeds)."), "",
              md_table(["arm", "seeds", "test-goal success", "train-goal success",
-                       "ratio vs rewards-only"], rows)]
+                       "ratio vs rewards-only", "goal R² at trial 0"], rows)]
+    if res["wall_clock_s_per_million_env_steps"] is not None:
+        lines += ["", (f"Wall clock per million env steps: "
+                       f"{res['wall_clock_s_per_million_env_steps'] / 60:.0f} min per run, "
+                       f"{args.jobs} runs at a time on this machine.")]
     rec.write(res, lines)
     print("\n".join(lines))
 

@@ -1,5 +1,5 @@
 """``taskrl`` command line: list, train, resume, eval, sweep, report, transfer, skills, check,
-fidelity, value-error."""
+fidelity, value-error, probe."""
 
 from __future__ import annotations
 
@@ -259,6 +259,22 @@ def _cmd_value_error(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_probe(args: argparse.Namespace) -> int:
+    """``taskrl probe RUN_DIR``: does a V-MPO run's memory carry the hidden goal of its
+    instruction episodes (:mod:`taskrl.analysis.goal_probe`)? Writes
+    ``taskrl-results/<run>/goal_probe.{json,md}`` (or ``--out``), never into the run dir."""
+    from taskrl.analysis.goal_probe import DEFAULT_SEED, write_goal_probe
+    from taskrl.outputs import default_out
+
+    result = write_goal_probe(args.run_dir, args.out or default_out([args.run_dir]),
+                              split=args.split, episodes=args.episodes,
+                              seed=DEFAULT_SEED if args.seed is None else args.seed,
+                              force=args.force)
+    print(result.markdown, end="")
+    print(f"table: {result.md_path}\ndata:  {result.json_path}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (``taskrl: error: ...``), exit status 2."""
 
@@ -387,6 +403,19 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--rollouts", type=int, default=16,
                     help="Monte-Carlo episodes per chosen task (default 16)")
     ve.set_defaults(fn=_cmd_value_error)
+
+    pr = sub.add_parser("probe", help="decode the hidden goal from a V-MPO run's memory at each "
+                        "trial start (ML1 / ML10 / ML45 instruction episodes; thesis 003)")
+    pr.add_argument("run_dir")
+    pr.add_argument("--split", default="test", choices=("train", "test"),
+                    help="whose goals the episodes play (default test)")
+    pr.add_argument("--episodes", type=int, default=50,
+                    help="episodes of the fixed evaluation set (default 50: ML1's goals)")
+    pr.add_argument("--seed", type=int, default=None, help="reset seed (default 40000000)")
+    pr.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
+    pr.add_argument("--force", action="store_true",
+                    help="replace outputs an earlier run of this command wrote")
+    pr.set_defaults(fn=_cmd_probe)
     return p
 
 

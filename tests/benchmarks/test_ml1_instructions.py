@@ -43,9 +43,12 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     argv = ["--task", "reach", "--modes", "demo,rewards", "--suffix=-gru", "--steps", "640",
             "--eval-every", "640", "--seeds", "1", "--jobs", "2", "--extra", "n_envs=2",
             "--extra", "eval_episodes=1", "--root", str(tmp_path / "runs"),
-            "--out-dir", str(tmp_path / "out"), "--name", "tiny"]
+            "--out-dir", str(tmp_path / "out"), "--name", "tiny", "--probe-episodes", "10"]
     ml1.main(argv)
     res = json.loads((tmp_path / "out" / "tiny.json").read_text())
     assert set(res["arms"]) == {"demo", "rewards"}
     assert "success_ratio_demo_vs_rewards" in res
     assert res["arms"]["demo"]["curve_steps"][-1] >= 640
+    probe = res["arms"]["rewards"]["goal_probe"]
+    assert len(probe["r2_mean"]) == 3 and len(probe["per_seed"]) == 1  # 3 trial starts
+    assert res["wall_clock_s_per_million_env_steps"] > 0

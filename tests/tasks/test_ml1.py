@@ -71,3 +71,14 @@ def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
 
     last = read_metrics(run.run_dir)[-1]
     assert "eval/test/success" in last and "eval/train/success" in last
+
+    # the goal probe reads the same run: one row per trial start, every R² a number ≤ 1
+    from taskrl.analysis.goal_probe import write_goal_probe
+
+    out = write_goal_probe(run.run_dir, tmp_path / "probe", episodes=10)
+    rows = out.result["trials"]
+    assert [r["trial"] for r in rows] == [0, 1, 2] and out.result["mode"] == "demo"
+    assert all(np.isfinite(r[k]) and r[k] <= 1 for r in rows
+               for k in ("r2", "r2_untrained", "r2_shuffled_goals"))
+    assert out.json_path.exists() and "| 0 |" in out.md_path.read_text()
+    assert min(out.result["goal_std"]) > 0  # the test goals differ

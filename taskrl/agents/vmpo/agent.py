@@ -95,10 +95,11 @@ class VMPOAgent:
                  seed: int) -> None:
         self.obs_dim, self.act_dim, self.net, self.settings = obs_dim, act_dim, net, settings
         self.opt = make_optimizer(settings)
-        init, self._learn, self._step, self._value, self._observe = shared_functions(
+        (init, self._learn, self._step, self._value, self._observe,
+         self._features) = shared_functions(
             self, (obs_dim, act_dim, net, settings), lambda t: (
                 jit_init(t._init), jax.jit(t._learn_impl), jax.jit(t._step_impl),
-                jax.jit(t._value_impl), jax.jit(update_obs_norm)))
+                jax.jit(t._value_impl), jax.jit(update_obs_norm), jax.jit(t._features_impl)))
         self.state = init(seed)
 
     def _init(self, seed: int) -> VMPOState:
@@ -136,6 +137,17 @@ class VMPOAgent:
         mean, std, _, core_state = self.net.apply(params, self._norm(norm, obs), core_state, reset,
                                                   method=VMPONetwork.step)
         return mean, std, core_state
+
+    def _features_impl(self, params, norm, obs, core_state, reset):
+        return self.net.apply(params, self._norm(norm, obs), core_state, reset,
+                              method=VMPONetwork.step_features)
+
+    def core_features(self, obs: np.ndarray, core_state: Any, reset: np.ndarray) -> np.ndarray:
+        """The online network's core features ``(N, d)`` at this step, from the cached core
+        state (what its heads read; :mod:`taskrl.analysis.goal_probe` decodes goals from
+        them). Does not advance the state: :meth:`act` does."""
+        return np.asarray(self._features(self.state.params, self.state.obs_norm, obs,
+                                         core_state, reset))
 
     def act(self, obs: np.ndarray, core_state: Any, reset: np.ndarray,
             rng: np.random.Generator | None, deterministic: bool = False,

@@ -84,6 +84,11 @@ class VMPONetwork(nn.Module):
         """The core's features ``(B, T, d)`` of a segment pass (what :meth:`heads` reads)."""
         return self._cores(obs, state, resets, step=False)[0]
 
+    def step_features(self, obs: jax.Array, state: Any, reset: jax.Array) -> jax.Array:
+        """The core's features ``(B, d)`` at one acting step (what :meth:`heads` reads there),
+        with the cached core state: ``obs: (B, d_in)``, ``reset: (B,)``."""
+        return self._cores(obs, state, reset, step=True)[0]
+
     def __call__(self, obs: jax.Array, state: Any, resets: jax.Array):
         """Segment pass: ``obs: (B, T, d)``, ``resets: (B, T)`` → (mean, std, v_norm, state)."""
         h, state = self._cores(obs, state, resets, step=False)

@@ -245,6 +245,12 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._phase
 
     @property
+    def goal(self) -> np.ndarray:
+        """The current task's goal position ``(3,)`` (hidden from the trial observations; what
+        :mod:`taskrl.analysis.goal_probe` decodes from the agent's memory)."""
+        return self._goal.copy()
+
+    @property
     def trial_length(self) -> int:
         """Agent steps per trial: ``ceil(max_path_length / action_repeat)`` (250 in v3)."""
         env = self._trial_env if self._task_name is not None else self.bench.trial_env(
