@@ -32,6 +32,8 @@ every checkpoint and the run's wall clock; per pair
   episodes. Shifting by R keeps the ratio meaningful when returns are negative (HalfCheetah):
   1 = parity, 0 = no better than random, < 0 = worse than random; it is null when P <= R (the
   peer learned nothing). ``return_ratio_plain = T / P`` is given too when P > 0.
+- ``mean_eval_over_checkpoints`` / ``peer_...``: each run's eval returns averaged over its
+  checkpoints (step 0 included), then over seeds: how fast a learner gets there, not only where.
 - ``within_peer_seed_spread``: min over the peer's seeds <= T <= max over them
   (``at_least_peer_seed_min``: T >= that min).
 - ``kl_sigma_over_eps`` / ``kl_mu_over_eps`` (V-MPO pairs): KL_Σ / ε_Σ and KL_μ / ε_μ, each
@@ -548,6 +550,10 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
             "return_ratio_plain": t / p if p > 0 else None,
             "within_peer_seed_spread": bool(pf.min() <= t <= pf.max()),
             "at_least_peer_seed_min": bool(t >= pf.min()),
+            "mean_eval_over_checkpoints": float(np.mean(
+                [np.mean([c["eval_return"] for c in r["checkpoints"]]) for r in ours])),
+            "peer_mean_eval_over_checkpoints": float(np.mean(
+                [np.mean([c["eval_return"] for c in r["checkpoints"]]) for r in peer])),
             "wall_clock_s_mean": float(np.mean([r["wall_clock_s"] for r in ours])),
             "peer_wall_clock_s_mean": float(np.mean([r["wall_clock_s"] for r in peer])),
             "runs": ours, "peer_runs": peer,
