@@ -3,7 +3,7 @@
 Per env, every strategy (PointTrajectory: none, random, advantage, air; PointReacher: also her)
 trains ``--seeds`` seeds as one vectorised group
 (:func:`taskrl.trainers.hindsight_vectorized.run_vectorized`: all seeds in one program, one
-ordinary run dir per seed), at the original settings (ORIGINALS.md: PointTrajectory 400-300 nets,
+ordinary run dir per seed), at the original settings (docs/originals.md: PointTrajectory 400-300 nets,
 batch 128, 100 updates per 75 env steps; PointReacher 300-300-300, batch 256, 100 updates per 20
 steps, replay 2000; rlkit's initialisation ``rlkit_init=true``; evaluation on the presets' 500
 fixed random tasks) to the presets' budgets (30k / 20k env steps; ``--steps`` overrides).

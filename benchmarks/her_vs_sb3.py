@@ -4,7 +4,7 @@ item 5), side by side in one run.
 Both learn FetchReach-v4's sparse task (r = −1[‖grip − goal‖ > 0.05], 50-step episodes): SB3 on
 gymnasium-robotics' ``FetchReach-v4`` itself, taskrl on the ``FetchReachGoal`` family (the same
 robot env step for step, tested in tests/tasks/test_mujoco_families.py, with the goal as the task
-z). Same settings on both sides (ORIGINALS.md's Fetch column of "SAC settings used", except the
+z). Same settings on both sides (docs/originals.md's Fetch column of "SAC settings used", except the
 learning rate and the update ratio):
 
 * SAC, 256-256 nets, batch 256, γ 0.98, lr 1e-3, τ 5e-3, automatic entropy tuning with target −|A|;

@@ -113,7 +113,7 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
     own_candidate: bool = False
     """Whether the trajectory's own z is one of the K candidates. Off by default: thesis 001
     Algorithm 4 line 2 (and Algorithm 5 line 1) draws all K candidates v_j ~ T. The original
-    code puts the own z first (ORIGINALS.md); ``own_candidate=true`` reproduces it, and every
+    code puts the own z first (docs/originals.md); ``own_candidate=true`` reproduces it, and every
     Generalized Hindsight result recorded before this field existed used it."""
     store_own_once: bool = False
     """Whether a relabeled copy whose task is the trajectory's own z is left out (the original
@@ -137,12 +137,12 @@ class GHConfig(RunConfig, SACHyperparams, TD3Hyperparams):
     eval_tasks: int = 0
     """Number of fixed evaluation tasks (one deterministic episode each, all in lockstep);
     0 = the family's default (25 for the point families, 5 episodes for a gymnasium env).
-    The Fig 3.4 presets use 500 (ORIGINALS.md: the point envs were evaluated on random
+    The Fig 3.4 presets use 500 (docs/originals.md: the point envs were evaluated on random
     tasks; 25 are too few to rank strategies, issue 15)."""
     hidden: tuple[int, ...] = (300, 300, 300)
-    """Default of this config: the PointReacher SAC widths (ORIGINALS.md)."""
+    """Default of this config: the PointReacher SAC widths (docs/originals.md)."""
     gamma: float = 0.97
-    """Default of this config: PointReacher's γ (ORIGINALS.md)."""
+    """Default of this config: PointReacher's γ (docs/originals.md)."""
 
     def validate(self) -> GHConfig:
         from taskrl.registry import AGENTS, RELABELERS

@@ -8,7 +8,7 @@ float rounding), and from the empty state one update is exactly the batch mean /
 
 Observations are normalised as clip((o − mean) / sqrt(var + 1e-8), ±clip), as rllab's
 ``normalize_obs`` and the OpenAI-baselines ``VecNormalize`` do (the HiPPO originals,
-ORIGINALS.md "HiPPO"; SB3's MuJoCo settings).
+docs/originals.md "HiPPO"; SB3's MuJoCo settings).
 """
 
 from __future__ import annotations

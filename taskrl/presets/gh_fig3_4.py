@@ -1,6 +1,6 @@
 """Presets for thesis 001, Figure 3.4 (a) PointTrajectory and (b) PointReacher.
 
-Hyperparameters follow the Generalized Hindsight code (ORIGINALS.md, "SAC settings used").
+Hyperparameters follow the Generalized Hindsight code (docs/originals.md, "SAC settings used").
 The thesis does not give the x-axis budget of Fig 3.4 in text; ``total_steps`` here is ours.
 Evaluation: 500 fixed random tasks (the original evaluated the point envs on random tasks).
 """

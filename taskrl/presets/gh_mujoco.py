@@ -1,6 +1,6 @@
 """Presets for thesis 001, Figure 3.4 (c) Fetch, (d) HalfCheetahMultiObjective, (e) AntDirection.
 
-``gh-<family>-<strategy>`` with the Generalized Hindsight code's SAC settings (ORIGINALS.md,
+``gh-<family>-<strategy>`` with the Generalized Hindsight code's SAC settings (docs/originals.md,
 "SAC settings used"): 256-256 nets, batch 256, 100 gradient steps per train loop, lr 3e-3,
 τ 5e-3, 1000 warm-up steps; Fetch γ 0.98, 250 env steps per loop, replay 2.5e5; HalfCheetah and
 Ant γ 0.99, 1000 env steps per loop, replay 1e6; K = 100 candidates, AIR cache N = 500; 25 fixed

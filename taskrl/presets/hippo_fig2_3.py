@@ -3,7 +3,7 @@ HalfCheetah Block: flat PPO, PPO with action repeat 10, HiPPO with random p ∈ 
 (``hippo-*``), HiPPO p = 10 (``hippo-p10-*``), HiPPO p = 1 (``hippo-p1-*``), HiPPO without the
 latent-dependent baseline (``hippo-nolatent-*``, Fig 2.4) and HierVPG (``hiervpg-*``, Fig 2.5).
 
-Original budgets (ORIGINALS.md "HiPPO"): Gather batch 1e5 env steps per iteration, horizon
+Original budgets (docs/originals.md "HiPPO"): Gather batch 1e5 env steps per iteration, horizon
 5000, 2000 iterations; Block batch 5e4, horizon 1000 (the same batches for HiPPO, 6 skills).
 ``-quick`` variants (8 envs × 256 steps per iteration, 200k env steps, 500-step Gather
 episodes) fit this 2-core machine; they keep the thesis' γ, λ, clip and epochs but take the

@@ -1,6 +1,6 @@
 """Presets for thesis 003 ("Learning to be Taught") on Meta-World: Figs 5.3, 5.5 and 5.6.
 
-Full presets use appendix C / ORIGINALS.md: GTrXL with 6 layers, d_model 64, 4 heads, segment
+Full presets use appendix C / docs/originals.md: GTrXL with 6 layers, d_model 64, 4 heads, segment
 length = memory length = 64 (75 with demonstrations), learner batch 128, replay ratio 4
 (§5.1), lr 1e-4, γ 0.99, ε_η 0.01, ε_αμ 0.0075, ε_αΣ 1e-5, T_target 100, tanh-squashed mean,
 LayerNorm on the observations (the GTrXL core's ``input_layer_norm``), per-task PopArt, 3

@@ -1,7 +1,7 @@
 """Flat PPO on plain gymnasium MuJoCo envs with the standard MuJoCo PPO settings (issue 9).
 
 The thesis settings (γ 0.999, λ 1, lr 3e-3, clip 0.1, a 256-64 policy with a 32-32 value net
-on raw returns; ORIGINALS.md "HiPPO") stay the :class:`~taskrl.config.PPOConfig` defaults and
+on raw returns; docs/originals.md "HiPPO") stay the :class:`~taskrl.config.PPOConfig` defaults and
 the settings of the HiPPO / Gather / Block presets (:mod:`taskrl.presets.hippo_fig2_3`). The
 ``ppo-<env>`` presets here use, instead, the defaults of Stable-Baselines3's PPO
 (``stable_baselines3/ppo/ppo.py``, v2.7: ``learning_rate=3e-4, n_steps=2048, batch_size=64,

@@ -11,7 +11,7 @@ the optional linear-reward fast path.
 
 with ``reward(obs, action, next_obs, z) == sum(reward_features(...) * reward_weights(z), -1)``.
 Without ``reward_weights`` the weights are ``z`` itself (HalfCheetahMultiObjective:
-``r = z · [velocity, ctrl, height, angular velocity]``, ORIGINALS.md). Then
+``r = z · [velocity, ctrl, height, angular velocity]``, docs/originals.md). Then
 R(τ|v) = Σ_t γ^t f_t · w(v) = Φ(τ) · w(v) with Φ(τ) = Σ_t γ^t f_t (thesis 001 Algorithm 4,
 line 4), so AIR's K × N returns are one (K, F) × (F, N) product over discounted feature sums
 that the cache computes once per trajectory (:meth:`TrajectoryCache.derived`).
@@ -51,7 +51,7 @@ class RelabelContext:
     """What a relabeler may look at: the family, past trajectories, the agent's value, an RNG.
 
     ``own_candidate``: whether the trajectory's own z is one of the K candidates (first), as
-    the original code has it (ORIGINALS.md); off, all K are drawn from T as in thesis 001
+    the original code has it (docs/originals.md); off, all K are drawn from T as in thesis 001
     Algorithm 4 line 2. The field's default keeps the original's layout (the hand-computed
     relabeler tests use it); the hindsight trainer passes ``GHConfig.own_candidate``, whose
     default (off) follows the thesis, and the fidelity analysis (Fig 3.7) always draws all K.
@@ -127,7 +127,7 @@ def chosen_task_stats(trajectories: Sequence[Trajectory],
 
 
 def candidate_tasks(traj: Trajectory, ctx: RelabelContext, k: int) -> np.ndarray:
-    """K candidate tasks: K−1 random v ~ T plus the trajectory's own z first (ORIGINALS.md),
+    """K candidate tasks: K−1 random v ~ T plus the trajectory's own z first (docs/originals.md),
     or K random ones when ``ctx.own_candidate`` is off. ``(K, d)``."""
     if not ctx.own_candidate:
         return np.asarray(ctx.family.sample_tasks(ctx.rng, k), np.float32)

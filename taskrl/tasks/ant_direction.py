@@ -3,8 +3,8 @@
 On gymnasium's Ant-v5 (:class:`~taskrl.tasks.halfcheetah_mo.MujocoTaskFamily`: gymnasium's reset
 noise from the family RNG, time limit 1000 reported as ``truncated``). The observation is Ant-v5's
 105-d ``[qpos[2:] (13), qvel (14), clip(cfrc_ext[1:], -1, 1) (78)]``. z = (θ,), θ ~ U[−π, π];
-the 25 evaluation tasks are evenly spaced angles θ_k = −π + 2πk/25 (ORIGINALS.md). The reward
-(ORIGINALS.md; thesis 001 §3.6 gives only its first term)::
+the 25 evaluation tasks are evenly spaced angles θ_k = −π + 2πk/25 (docs/originals.md). The reward
+(docs/originals.md; thesis 001 §3.6 gives only its first term)::
 
     r(s, a, s' | θ) = ‖v_xy‖ · 1[cos∠(v_xy, (cos θ, sin θ)) > cos 15°]
                       − 0.5 ‖a‖² − 0.5e-3 Σ clip(cfrc_ext, −1, 1)² + 1
@@ -59,7 +59,7 @@ class AntDirection(MujocoTaskFamily):
         return rng.uniform(-math.pi, math.pi, size=(n, 1)).astype(np.float32)
 
     def eval_tasks(self) -> np.ndarray:
-        """25 evenly spaced directions θ_k = −π + 2πk/25 (ORIGINALS.md)."""
+        """25 evenly spaced directions θ_k = −π + 2πk/25 (docs/originals.md)."""
         k = np.arange(self.n_eval_tasks)
         return (-math.pi + 2 * math.pi * k / self.n_eval_tasks).astype(np.float32)[:, None]
 

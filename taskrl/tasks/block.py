@@ -33,7 +33,7 @@ Values the thesis does not give (chosen here, all configurable):
   11-d for Hopper, 17-d for HalfCheetah. The thesis's 14 / 20 are rllab's robot observations
   (rllab adds the torso COM and, for Hopper, the x position); we keep gymnasium's;
 * termination: Hopper's usual gymnasium unhealthy condition (z > 0.7, |pitch| < 0.2, state
-  within ±100); HalfCheetah never terminates. Time limit: ``horizon`` = 1000 steps (ORIGINALS.md),
+  within ±100); HalfCheetah never terminates. Time limit: ``horizon`` = 1000 steps (docs/originals.md),
   reported as ``truncated``.
 
 The walls are box geoms added to the world body of gymnasium's own XML (edited with

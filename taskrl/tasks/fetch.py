@@ -7,7 +7,7 @@ blocked, ``n_substeps`` simulator steps per action, default 20); the observation
 reported as ``truncated``. Reset is FetchReach's (a fixed initial pose), driven by the family's
 own ``np_random``.
 
-:class:`FetchEnergySafety` (registered as ``Fetch``; ORIGINALS.md "Task families"): 8-d
+:class:`FetchEnergySafety` (registered as ``Fetch``; docs/originals.md "Task families"): 8-d
 z = [u, v, goal xyz, obstacle xyz] with (u, v) ~ U([0, 0.5], [0.25, 1]) as in PointReacher, and
 goal and obstacle each drawn like FetchReach's goal (initial gripper position + U[−0.15, 0.15]³).
 With the weights w = (cos 2πu · sin φ, sin 2πu · sin φ, cos φ), φ = arccos(2v − 1) (positive
@@ -15,7 +15,7 @@ octant of the unit sphere, :meth:`PointReacher.weights`) and p = grip_pos of ``n
 
     r(s, a, s' | z) = w0 · exp(−‖p − g‖² / 0.08²) + w1 · (−‖a[:3]‖) + w2 · log10(‖p − o‖ + 0.01) / 5
 
-ORIGINALS.md writes the goal term as ``s · exp(−d²/0.08²)`` without saying what ``s`` is; we take
+docs/originals.md writes the goal term as ``s · exp(−d²/0.08²)`` without saying what ``s`` is; we take
 s = 1. Its "more substeps" and the thesis's "noisy position control" are not quantified anywhere
 we could read: this family keeps FetchReach's 20 substeps (option ``n_substeps``) and no action
 noise. The HER goal part is z[2:5] (``goal_slice``), achieved by grip_pos.

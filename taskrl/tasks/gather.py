@@ -1,6 +1,6 @@
 """Gather environments (Snake Gather, Ant Gather) as used by HiPPO.
 
-Spec: thesis 001 §2.6 and ORIGINALS.md ("HiPPO"); object placement, lidar and reward
+Spec: thesis 001 §2.6 and docs/originals.md ("HiPPO"); object placement, lidar and reward
 follow rllab's ``GatherEnv`` (Duan et al., 2016), which HiPPO used:
 
 * 8 apples (+1) and 8 bombs (−1) on the even grid x, y ∈ {−6, −4, …, 4}, not within 2 of the

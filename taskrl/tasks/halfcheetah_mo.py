@@ -7,12 +7,12 @@
 relabelers recompute exactly what the agent was paid; thesis 001 Algorithm 3, lines 6-8).
 Reset noise is gymnasium's, drawn from the family's own ``np_random`` (one RNG to seed and to
 checkpoint); the MuJoCo state is exposed as ``model`` / ``data`` so
-:mod:`taskrl.rollout.env_state` snapshots it mid-episode. The horizon (1000, ORIGINALS.md) is a
+:mod:`taskrl.rollout.env_state` snapshots it mid-episode. The horizon (1000, docs/originals.md) is a
 time limit reported as ``truncated`` (the observation has no time feature, so the agent
 bootstraps past it); ``terminated`` comes from :meth:`MujocoTaskFamily.terminal` (never, unless a
 family says so, e.g. AntDirection's height range).
 
-HalfCheetahMultiObjective (ORIGINALS.md, "Task families"): the reward is linear in z,
+HalfCheetahMultiObjective (docs/originals.md, "Task families"): the reward is linear in z,
 
     r(s, a, s' | z) = z · φ(s, a, s'),   φ = [v_x, −0.1 ‖a‖², h, ω]
 
@@ -112,7 +112,7 @@ def _unit_sphere(g: np.ndarray) -> np.ndarray:
 
 class HalfCheetahMultiObjective(MujocoTaskFamily):
     """HalfCheetah-v5 with r = z · [v_x, −0.1‖a‖², height, angular velocity], z ∈ S³
-    (thesis 001 §3.6; ORIGINALS.md). See the module docstring for the exact features and the
+    (thesis 001 §3.6; docs/originals.md). See the module docstring for the exact features and the
     ``reward_features`` fast path.
 
     Options (env name ``HalfCheetahMultiObjective:horizon=200``): ``horizon`` (time limit,
@@ -131,7 +131,7 @@ class HalfCheetahMultiObjective(MujocoTaskFamily):
 
     def sample_tasks(self, rng: np.random.Generator, n: int) -> np.ndarray:
         g = rng.standard_normal((n, 4))
-        g[:, 1:3] = np.abs(g[:, 1:3])  # control and height weights >= 0 (ORIGINALS.md)
+        g[:, 1:3] = np.abs(g[:, 1:3])  # control and height weights >= 0 (docs/originals.md)
         return _unit_sphere(g)
 
     @staticmethod

@@ -1,4 +1,4 @@
-"""PointTrajectory and PointReacher (thesis 001 §3.5; constants from ORIGINALS.md)."""
+"""PointTrajectory and PointReacher (thesis 001 §3.5; constants from docs/originals.md)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class PointTrajectory(TaskFamily):
     """2-D point mass that should follow a target curve parameterised by z = (θ, d, a).
 
     obs = (x, y, t/H); position control p ← clip(p + a/10, -1, 1); horizon 15.
-    The reward is computed on the pre-step position (ORIGINALS.md): rotate p by θ, α = x/d,
+    The reward is computed on the pre-step position (docs/originals.md): rotate p by θ, α = x/d,
     r = 0 if α < 0 else α · N(y − a·sin(π x / d); 0, σ = 0.05).
     """
 

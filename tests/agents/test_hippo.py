@@ -1,4 +1,4 @@
-"""HiPPO (thesis 001 §2.5, ORIGINALS.md "HiPPO"): the time-commitment schedule, the bilinear
+"""HiPPO (thesis 001 §2.5, docs/originals.md "HiPPO"): the time-commitment schedule, the bilinear
 skill input, the unbiasedness of the latent-dependent baseline (Lemma 2), the HiPPO loss on a
 hand-computed batch and HierVPG = HiPPO in gradient at ratio 1."""
 

@@ -1,4 +1,4 @@
-"""PPO (thesis 001 §2.5, ORIGINALS.md "HiPPO"): GAE, L^CLIP, value loss, the observation
+"""PPO (thesis 001 §2.5, docs/originals.md "HiPPO"): GAE, L^CLIP, value loss, the observation
 normaliser, learning a one-step contextual bandit, checkpoints.
 
 Compiling the jitted update costs seconds on 2 CPU cores, so the module trains one agent once

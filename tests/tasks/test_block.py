@@ -1,4 +1,4 @@
-"""Hopper Block and HalfCheetah Block (thesis 001, §2.6; ORIGINALS.md "HiPPO").
+"""Hopper Block and HalfCheetah Block (thesis 001, §2.6; docs/originals.md "HiPPO").
 
 Defaults used below (taskrl/tasks/block.py): walls at x = spacing · (1, 2, …, n_walls),
 length 0.2 (far face at x + 0.1), heights U[0.1, 0.4]; Hopper spacing 2 m / 25 walls,

@@ -1,4 +1,4 @@
-"""Snake Gather / Ant Gather against ORIGINALS.md ("HiPPO") and thesis 001 §2.6.
+"""Snake Gather / Ant Gather against docs/originals.md ("HiPPO") and thesis 001 §2.6.
 
 Lidar layout (rllab GatherEnv): the angle of an object relative to the robot heading,
 wrapped to [−π, π), goes to bin int((angle + span/2) / (span/n)); with span 2π and 10 bins,

@@ -1,6 +1,6 @@
-"""PointTrajectory and PointReacher against the formulas of ORIGINALS.md ("Generalized Hindsight").
+"""PointTrajectory and PointReacher against the formulas of docs/originals.md ("Generalized Hindsight").
 
-Expected numbers are worked out by hand from the table in ORIGINALS.md:
+Expected numbers are worked out by hand from the table in docs/originals.md:
 
 * PointTrajectory: rotate p by θ to (x, y); α = x/d; r = 0 if α < 0 else
   α · N(y − a·sin(πx/d); σ = 0.05), on the pre-step position.

@@ -1,4 +1,4 @@
-"""HiPPO (thesis 001 §2.5, ORIGINALS.md "HiPPO"): a manager choosing among n skills for a
+"""HiPPO (thesis 001 §2.5, docs/originals.md "HiPPO"): a manager choosing among n skills for a
 random time-commitment p, skills as one bilinear Gaussian network, a latent-dependent baseline
 and the HiPPO / HierVPG losses."""
 

@@ -1,4 +1,4 @@
-"""HiPPO agent (thesis 001 §2.5, Algorithms 1–2; settings from ORIGINALS.md "HiPPO").
+"""HiPPO agent (thesis 001 §2.5, Algorithms 1–2; settings from docs/originals.md "HiPPO").
 
 Acting (Algorithm 1, lines 4–7): at the steps where the time-commitment schedule
 (:class:`~taskrl.agents.hippo.commitment.TimeCommitment`) calls for a decision the manager

@@ -1,4 +1,4 @@
-"""HiPPO's random time-commitment (thesis 001 §2.5, Algorithm 1; ORIGINALS.md "HiPPO").
+"""HiPPO's random time-commitment (thesis 001 §2.5, Algorithm 1; docs/originals.md "HiPPO").
 
 Per env, at every manager decision a period ``p ~ uniform{P_min, …, P_max}`` is drawn (with
 the caller's ``numpy.random.Generator``) and the chosen skill runs for exactly ``p`` steps;

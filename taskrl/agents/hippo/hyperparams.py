@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class HiPPOHyperparams:
-    """HiPPO settings; defaults from ORIGINALS.md "HiPPO" (Ant Gather) where given."""
+    """HiPPO settings; defaults from docs/originals.md "HiPPO" (Ant Gather) where given."""
 
     n_skills: int = 6
     """n: number of skills the manager chooses among (ORIGINALS: 6)."""

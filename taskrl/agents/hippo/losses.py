@@ -1,4 +1,4 @@
-"""HiPPO and HierVPG losses (thesis 001 §2.5; ORIGINALS.md "HiPPO"), written to be minimised.
+"""HiPPO and HierVPG losses (thesis 001 §2.5; docs/originals.md "HiPPO"), written to be minimised.
 
 Flat minibatches ``(B,)`` of env steps. At step t the manager's skill is z_t (the one it chose
 at the last decision step kp ≤ t), ``decision_t = 1`` iff the manager chose at step t. Ratios

@@ -1,4 +1,4 @@
-"""HiPPO networks (ORIGINALS.md "HiPPO"), Flax linen, tanh hidden layers throughout.
+"""HiPPO networks (docs/originals.md "HiPPO"), Flax linen, tanh hidden layers throughout.
 
 * :class:`Manager` — categorical MLP (32, 32) over the full observation plus time-remaining,
   returning logits over the n skills.
@@ -50,7 +50,7 @@ def bilinear_features(o: jax.Array, z_onehot: jax.Array) -> jax.Array:
 
 def baseline_features(o: jax.Array, z_onehot: jax.Array) -> jax.Array:
     """The baseline input ``[vec(o ⊗ z), o, z]``: ``(..., d + n + d·n)`` like
-    :func:`bilinear_features` but with the outer-product block first (ORIGINALS.md)."""
+    :func:`bilinear_features` but with the outer-product block first (docs/originals.md)."""
     o, z = jnp.asarray(o), jnp.asarray(z_onehot, jnp.asarray(o).dtype)
     return _broadcast_cat(outer_features(o, z), o, z)
 

@@ -1,4 +1,4 @@
-"""PPO (Schulman et al. 2017), the flat baseline of HiPPO (thesis 001 §2.5, ORIGINALS.md)."""
+"""PPO (Schulman et al. 2017), the flat baseline of HiPPO (thesis 001 §2.5, docs/originals.md)."""
 
 from taskrl.agents.ppo.agent import PPOAgent, PPOHyperparams
 

@@ -1,4 +1,4 @@
-"""Flat PPO agent (the baseline of thesis 001 §2.5; settings from ORIGINALS.md "HiPPO").
+"""Flat PPO agent (the baseline of thesis 001 §2.5; settings from docs/originals.md "HiPPO").
 
 ``update(rollout)`` is one jitted call: GAE (λ = 1 by default) on the whole rollout, advantage
 centring over the batch, then ``n_epochs`` × ``n_minibatches`` Adam steps on

@@ -45,7 +45,7 @@ def gae(
 
 
 def normalize_advantages(adv: jax.Array, scale: bool = False, eps: float = 1e-8) -> jax.Array:
-    """Â − mean(Â) (HiPPO centres only, ORIGINALS.md); also ÷ (std(Â) + eps) when ``scale``."""
+    """Â − mean(Â) (HiPPO centres only, docs/originals.md); also ÷ (std(Â) + eps) when ``scale``."""
     adv = adv - jnp.mean(adv)
     if scale:
         adv = adv / (jnp.std(adv) + eps)

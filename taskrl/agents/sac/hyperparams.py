@@ -10,7 +10,7 @@ from taskrl.agents.offpolicy import OffPolicyHyperparams
 @dataclass(frozen=True)
 class SACHyperparams(OffPolicyHyperparams):
     """SAC settings (Haarnoja et al. 2018; defaults from the Generalized Hindsight code,
-    ORIGINALS.md) besides the shared off-policy ones."""
+    docs/originals.md) besides the shared off-policy ones."""
 
     init_alpha: float = 1.0
     """Initial entropy temperature α (tuned automatically towards the target entropy)."""

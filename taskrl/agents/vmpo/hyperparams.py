@@ -90,4 +90,4 @@ class VMPOHyperparams:
     False is the thesis 003 Fig 5.5 ablation: one shared value output, statistics frozen at μ = 0, σ = 1
     (raw returns and raw advantages)."""
     popart_beta: float = 1e-4
-    """Step size β of the per-task PopArt statistics, thesis 003 Eq. 2.22 (ORIGINALS.md)."""
+    """Step size β of the per-task PopArt statistics, thesis 003 Eq. 2.22 (docs/originals.md)."""

@@ -2,7 +2,7 @@
 
 ``core`` is one of :func:`taskrl.nets.cores.make_core`'s kinds (``gtrxl`` | ``gru`` | ``mlp``).
 Policy head: MLP(256) → mean (tanh-squashed when ``tanh_mean``, App. C) and std = softplus
-(+1e-4; App. B says "softmax", ORIGINALS.md softplus: a per-dimension softplus is meant).
+(+1e-4; App. B says "softmax", docs/originals.md softplus: a per-dimension softplus is meant).
 Value head: MLP(256) → :class:`~taskrl.nets.popart.PopArtHead` with one normalised output per
 task.
 

@@ -29,7 +29,7 @@ first use (≈ 1 s) and cached like the others.
   class, given the *same* task with only ``partially_observable`` switched to ``False`` (the
   task data is a pickled dict ``{rand_vec, env_cls, partially_observable}``). Same class and
   same ``rand_vec`` → same object start and goal, and ``obs[36:39]`` shows the goal, which the
-  scripted policies need (ORIGINALS.md, "Meta-World today"). This is what
+  scripted policies need (docs/originals.md, "Meta-World today"). This is what
   ``metaworld.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE`` does (``_partially_observable = False``)
   minus its own random goal at construction; using the benchmark class keeps
   ``set_task``'s class check happy.

@@ -3,7 +3,7 @@
 A Meta-World scripted policy (``metaworld.policies``) controls the robot on the
 goal-observable copy of the episode's task (same class, same ``rand_vec``; see
 :mod:`taskrl.tasks.metaworld.benchmark`): the policies read the goal from ``obs[36:39]`` and
-fail when it is hidden (ORIGINALS.md, "Meta-World today"). The policy acts at every env step
+fail when it is hidden (docs/originals.md, "Meta-World today"). The policy acts at every env step
 (no action repeat); of the observations ``o_0 … o_T`` every ``every``-th is kept
 (``o_0, o_k, o_2k, …``, k = 5 as in appendix C) and the last one ``o_T`` is appended when
 ``T`` is not a multiple of k, so the demonstration always ends on its final state.
