@@ -82,3 +82,16 @@ def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
                for k in ("r2", "r2_untrained", "r2_shuffled_goals"))
     assert out.json_path.exists() and "| 0 |" in out.md_path.read_text()
     assert min(out.result["goal_std"]) > 0  # the test goals differ
+
+
+@pytest.mark.parametrize("mode", ["demo", "language", "rewards"])
+def test_ml1_envs_pass_gymnasiums_env_checker(mode):
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    env = make_env(f"ML1:task=reach-v3,mode={mode},n_trials=1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
