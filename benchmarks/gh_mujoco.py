@@ -1,28 +1,36 @@
 """Sample efficiency of Generalized Hindsight on HalfCheetahMultiObjective and AntDirection
-(thesis 001, Fig 3.4 d, e; issue 12 item 3).
+(thesis 001, Fig 3.4 d, e).
 
-3 seeds × {none, random, advantage, air} on both families, run as ``taskrl train`` trials of the
-``gh-<family>-<strategy>`` presets (the original SAC settings: 256-256, batch 256, γ 0.99, 100
-updates per 1000 env steps, replay 1e6, K = 100, N = 500, 25 fixed eval tasks) with a budget
-of ``TOTAL_STEPS`` env steps, evaluated every ``EVAL_EVERY``. Writes
-``benchmarks/results/gh_mujoco.json``, ``gh_mujoco.md`` and learning-curve PNGs under
-``benchmarks/results/gh_mujoco/``.
+``--seeds`` seeds × {none, random, advantage, air} on both families, run as ``taskrl train``
+trials of the ``gh-<family>-<strategy>`` presets (the original SAC settings: 256-256, batch 256,
+γ 0.99, 100 updates per 1000 env steps, K = 100, N = 500, 25 fixed eval tasks) for ``--steps``
+env steps, evaluated every ``--steps / 10``. Every setting that differs from the presets is in
+``overrides()`` and in the JSON: the budget, the schedule, ``replay_size`` (what the budget
+stores, original + one relabeled copy, so nothing is evicted) and ``own_candidate``
+(``--own-candidate``; default false, the thesis' K fresh candidates; true: the original code's
+layout, the trajectory's own task among them). Writes ``benchmarks/results/<--name>.{json,md}``
+and learning-curve PNGs under ``benchmarks/results/<--name>/``.
 
-JSON, per family and strategy: ``final_eval_return_mean`` / ``_std`` (over seeds, of each run's
-last evaluation), ``steps_to_reach_none_final`` (first eval step at which the strategy's mean
-curve reaches None's final mean return) and ``steps_fraction_to_none_final`` (that ÷ None's
-budget; the thesis reports as few as 0.2; None if never reached), the mean curve, and
-``relabel_fraction_of_train_time`` (the relabeler's share of collect + relabel + update time, from
-the runs' ``time/*`` metrics).
+JSON, per family and strategy: ``final_returns`` (each seed's last evaluation),
+``final_eval_return_mean`` / ``_std``, ``margin_vs_none`` and ``margin_vs_none_in_se`` (in
+standard errors of the difference of the finals; the issue's goal is ≥ +2),
+``steps_to_reach_none_final`` (first eval step at which the strategy's mean curve reaches
+None's final mean return) and ``steps_fraction_to_none_final`` (that ÷ None's budget; the
+thesis reports as few as 0.2; None if never reached), the mean curve,
+``relabel_fraction_of_train_time``, and for AntDirection ``final_direction_velocity``: the
+torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
+(``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
+policies that only stand and collect the alive bonus.
 
-Budget: 150k env steps per run, evaluation every 15k, sized to about an hour with 2 jobs on 2
-idle cores. Measured CPU time (all threads) per 1000 env steps at the preset settings: HalfCheetah
-≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR (Ant's reward is not linear in z;
-AIR uses its compact reward inputs); one evaluation (25 × 1000 steps) ≈ 2.5 s / 8 s. Total
-≈ 6300 CPU-s + checkpoints ≈ 1 h on 2 cores. 150k is 15 % of the presets' 1M steps and far
-below the thesis' curves, so this measures early learning only.
+Budget (measured CPU time, all threads, per 1000 env steps at the preset settings: HalfCheetah
+≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR; one evaluation, 25 × 1000 steps,
+≈ 2.5 s / 8 s): the default 450k steps × 5 seeds × 8 runs is ≈ 25 000 CPU-s, about 3.5 hours
+on 2 idle cores (``--families`` runs one family: HalfCheetah ≈ 1.5 h, Ant ≈ 2 h).
 
-    python benchmarks/gh_mujoco.py            # full (about an hour on 2 idle cores)
+    python benchmarks/gh_mujoco.py                                  # 5 seeds × 450k
+    python benchmarks/gh_mujoco.py --families AntDirection --seeds 5
+    python benchmarks/gh_mujoco.py --steps 150000 --seeds 3 --own-candidate true --name gh_mujoco
+                                                                    # the earlier 150k run
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
 """
 
@@ -36,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
+from taskrl.report.stats import margin_in_se
 from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -46,19 +55,20 @@ from _runs import resume_command, run_queue, train_command
 STRATEGIES = ("none", "random", "advantage", "air")
 FAMILIES = {"HalfCheetahMultiObjective": "gh-halfcheetahmultiobjective",
             "AntDirection": "gh-antdirection"}
-TOTAL_STEPS, EVAL_EVERY = 150_000, 15_000
-FULL = [f"total_steps={TOTAL_STEPS}", f"eval_every={EVAL_EVERY}", "checkpoint_every=50000",
-        f"replay_size={2 * TOTAL_STEPS}"]
-"""``replay_size`` = what 150k steps store (original + one relabeled copy), so nothing is evicted
-(as with the preset's 1e6) but checkpoints are 3x smaller (an Ant 1e6 buffer is ~0.9 GB)."""
 QUICK = ["total_steps=1200", "steps_per_loop=200", "warmup_steps=400", "eval_every=600",
          "checkpoint_every=1200", "updates_per_loop=5", "hidden=32,32", "cache_size=10",
          "n_candidates=10", "replay_size=10000"]
 """Smoke test: episodes of 200 steps (the env option ``horizon``), tiny nets and caches."""
 
 
-def overrides(env: str, quick: bool) -> list[str]:
-    return [f"env={env}:horizon=200", *QUICK] if quick else FULL
+def overrides(env: str, steps: int, own_candidate: bool, quick: bool) -> list[str]:
+    """Every setting of a run besides its preset (module docstring)."""
+    own = f"own_candidate={str(own_candidate).lower()}"
+    if quick:
+        return [f"env={env}:horizon=200", *QUICK, own]
+    every = max(1000, steps // 10)
+    return [f"total_steps={steps}", f"eval_every={every}",
+            f"checkpoint_every={max(every, steps // 3)}", f"replay_size={2 * steps}", own]
 
 
 def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float | None:
@@ -76,15 +86,17 @@ def _finished(run_dir: Path) -> bool:
     return bool(steps) and total is not None and max(steps) >= total
 
 
-def run_all(root: Path, seeds: int, jobs: int, quick: bool) -> None:
+def run_all(root: Path, families: list[str], seeds: int, jobs: int, settings: dict[str, list[str]]
+            ) -> None:
     trials = []
-    for env, prefix in FAMILIES.items():
+    for env in families:
+        prefix = FAMILIES[env]
         for strategy in STRATEGIES:
             for seed in range(seeds):
                 run_dir = root / env / strategy / f"seed{seed}"
                 if not (run_dir / "config.yaml").exists():
-                    trials.append(train_command(f"{prefix}-{strategy}", seed,
-                                                overrides(env, quick), run_dir))
+                    trials.append(train_command(f"{prefix}-{strategy}", seed, settings[env],
+                                                run_dir))
                 elif not _finished(run_dir):  # interrupted: `taskrl resume` continues exactly
                     # from its newest checkpoint (from scratch if it has none); never redone
                     trials.append(resume_command(run_dir))
@@ -103,24 +115,38 @@ def relabel_fraction(run_dirs: list[Path]) -> float | None:
     return relabel / total if total > 0 else None
 
 
-def summarise(root: Path, seeds: int, wall_s: float, quick: bool) -> dict:
+def final_metric(run_dirs: list[Path], key: str) -> list[float]:
+    """Each run's ``key`` at its last evaluation that logged it (``metrics.jsonl``)."""
+    out = []
+    for d in run_dirs:
+        vals = [r[key] for r in read_metrics(d) if key in r]
+        if vals:
+            out.append(float(vals[-1]))
+    return out
+
+
+def summarise(root: Path, families: list[str], seeds: int, wall_s: float, quick: bool,
+              settings: dict[str, list[str]]) -> dict:
     out: dict = {"seeds": seeds, "strategies": list(STRATEGIES), "quick": quick,
-                 "wall_clock_s": round(wall_s, 1),
-                 "overrides": {env: overrides(env, quick) for env in FAMILIES}, "envs": {}}
-    for env in FAMILIES:
+                 "wall_clock_s": round(wall_s, 1), "overrides": settings, "envs": {}}
+    for env in families:
         dirs = find_run_dirs([root / env])
         curves = load_curves(dirs)
         by = {s: [c for c in curves if c.label == s] for s in STRATEGIES}
         none_steps, none_mean, _ = aggregate(by["none"])
         none_final, none_budget = float(none_mean[-1]), float(none_steps[-1])
+        none_finals = [c.returns[-1] for c in by["none"]]
         env_out = {}
         for s, group in by.items():
             steps, mean, std = aggregate(group)
             finals = np.array([c.returns[-1] for c in group])
             reach = steps_to_reach(steps, mean, none_final)
-            env_out[s] = {
+            margin, margin_se = margin_in_se(finals, none_finals)
+            row = {
+                "final_returns": finals.tolist(), "seeds": [c.seed for c in group],
                 "final_eval_return_mean": float(finals.mean()),
                 "final_eval_return_std": float(finals.std()),
+                "margin_vs_none": margin, "margin_vs_none_in_se": margin_se,
                 "final_env_steps": int(steps[-1]),
                 "steps_to_reach_none_final": reach,
                 "steps_fraction_to_none_final": None if reach is None else reach / none_budget,
@@ -129,6 +155,11 @@ def summarise(root: Path, seeds: int, wall_s: float, quick: bool) -> dict:
                 "curve_steps": steps.tolist(), "curve_mean": mean.tolist(),
                 "curve_std": std.tolist(),
             }
+            velocity = final_metric([c.run_dir for c in group], "eval/direction_velocity")
+            if velocity:
+                row["final_direction_velocity"] = velocity
+                row["final_direction_velocity_mean"] = float(np.mean(velocity))
+            env_out[s] = row
         out["envs"][env] = env_out
     return out
 
@@ -140,35 +171,54 @@ def markdown(res: dict) -> str:
             frac = r["steps_fraction_to_none_final"]
             share = r["relabel_fraction_of_train_time"]
             final = f"{r['final_eval_return_mean']:.1f} ± {r['final_eval_return_std']:.1f}"
-            rows.append((env, s, final,
+            margin = r.get("margin_vs_none_in_se")
+            velocity = r.get("final_direction_velocity_mean")
+            rows.append((env, s, final, "—" if margin is None or s == "none" else f"{margin:+.1f}",
                          "—" if r["steps_to_reach_none_final"] is None
                          else int(r["steps_to_reach_none_final"]),
                          "never" if frac is None else f"{frac:.2f}",
+                         "—" if velocity is None else f"{velocity:.2f}",
                          "—" if share is None else f"{share:.3f}"))
     intro = (f"Seeds: {res['seeds']}{' (quick smoke test: not a result)' if res['quick'] else ''}"
              f"; wall-clock {res['wall_clock_s'] / 60:.1f} min. Final = each run's last "
              "evaluation (deterministic policy, 25 fixed tasks), mean ± std over seeds.")
-    table = md_table(("env", "strategy", "final eval return", "env steps to reach None's final",
-                      "steps_fraction_to_none_final", "relabel share of train time"), rows)
+    table = md_table(("env", "strategy", "final eval return", "vs None (s.e.)",
+                      "env steps to reach None's final", "steps_fraction_to_none_final",
+                      "velocity along the commanded direction", "relabel share of train time"),
+                     rows)
     return f"{intro}\n\n{table}\n"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=450_000)
+    p.add_argument("--families", default=",".join(FAMILIES),
+                   help=f"comma-separated subset of {', '.join(FAMILIES)}")
+    p.add_argument("--own-candidate", choices=("true", "false"), default="false",
+                   help="the trajectory's own task among the K candidates (the original code)")
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--root", default="runs/bench-gh_mujoco")
+    p.add_argument("--root", default=None, help="run dirs (default runs/bench-<--name>)")
+    p.add_argument("--name", default=None, help="results name (default gh_mujoco_<steps>)")
+    p.add_argument("--out-dir", default=None, help="results dir (default benchmarks/results)")
     p.add_argument("--quick", action="store_true")
-    args = p.parse_args()
-    name = "gh_mujoco_quick" if args.quick else "gh_mujoco"
-    rec = Recorder(name)
+    args = p.parse_args(argv)
+    families = [f for f in args.families.split(",") if f]
+    unknown = sorted(set(families) - set(FAMILIES))
+    if unknown:
+        raise SystemExit(f"gh_mujoco: unknown families {unknown}; choose from {list(FAMILIES)}")
+    name = args.name or ("gh_mujoco_quick" if args.quick else f"gh_mujoco_{args.steps // 1000}k")
+    out_dir = Path(args.out_dir) if args.out_dir else RESULTS
+    rec = Recorder(name, out_dir, argv)
     seeds = 1 if args.quick else args.seeds
-    root = Path(args.root + ("-quick" if args.quick else ""))
+    root = Path(args.root or f"runs/bench-{name}")
+    settings = {env: overrides(env, args.steps, args.own_candidate == "true", args.quick)
+                for env in families}
     t0 = time.time()
-    run_all(root, seeds, args.jobs, args.quick)
-    res = summarise(root, seeds, time.time() - t0, args.quick)
+    run_all(root, families, seeds, args.jobs, settings)
+    res = summarise(root, families, seeds, time.time() - t0, args.quick, settings)
     rec.write(res, markdown(res))
-    write_report([root], RESULTS / name)
+    write_report([root], out_dir / name)
     print(markdown(res))
 
 

@@ -105,3 +105,15 @@ def iqm_ci(scores: np.ndarray | Sequence[float], confidence: float = CONFIDENCE,
                            method="percentile", rng=np.random.default_rng(seed))
     low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
     return point, (low if np.isfinite(low) else point), (high if np.isfinite(high) else point)
+
+
+def margin_in_se(values: Sequence[float], baseline: Sequence[float]) -> tuple[float, float | None]:
+    """``mean(values) − mean(baseline)`` and that margin in standard errors of the difference,
+    ``√(s²_v / n_v + s²_b / n_b)`` (sample variances; None with fewer than two of either or a
+    zero spread). The "+2 s.e." of the Generalized Hindsight benchmarks."""
+    v, b = np.asarray(values, float), np.asarray(baseline, float)
+    margin = float(v.mean() - b.mean())
+    if len(v) < 2 or len(b) < 2:
+        return margin, None
+    se = float(np.sqrt(v.var(ddof=1) / len(v) + b.var(ddof=1) / len(b)))
+    return margin, (margin / se if se > 0 else None)

@@ -5,10 +5,11 @@ from taskrl.rollout.episodes import (
     Episodes,
     collect_episode,
     evaluate_on_tasks,
+    evaluate_with_metrics,
     run_episodes,
 )
 from taskrl.rollout.sampler import SharedMemorySampler
 from taskrl.rollout.vector import StepResult
 
 __all__ = ["EVAL_SEED", "Episodes", "SharedMemorySampler", "StepResult", "collect_episode",
-           "evaluate_on_tasks", "run_episodes"]
+           "evaluate_on_tasks", "evaluate_with_metrics", "run_episodes"]

@@ -178,11 +178,44 @@ def evaluate_on_tasks(
     (:meth:`~taskrl.tasks.base.TaskFamily.batch_returns`: the same dynamics and reward, no
     Python loop over envs). Returns ``(n_tasks,)``.
     """
+    return evaluate_with_metrics(make_env, policy, tasks, envs)[0]
+
+
+def evaluate_with_metrics(
+    make_env: Callable[[], TaskFamily], policy: TaskConditionedPolicy, tasks: np.ndarray,
+    envs: list[TaskFamily] | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """:func:`evaluate_on_tasks` and, for a family with
+    :meth:`~taskrl.tasks.base.TaskFamily.step_metrics`, each metric's mean over every episode's
+    steps, ``{name: (n_tasks,)}`` (empty for the other families)."""
     tasks = np.asarray(tasks, np.float32)
     family = envs[0] if envs else make_env()
     if getattr(family, "batch_dynamics", False):
-        return family.batch_returns(tasks, lambda obs: policy.act(obs, tasks, None, True))
+        return family.batch_returns(tasks, lambda obs: policy.act(obs, tasks, None, True)), {}
     envs = envs if envs is not None else [family, *(make_env() for _ in tasks[1:])]
     ep = run_episodes(envs, lambda obs, first: policy.act(obs, tasks, None, True),
-                      options=[{"task": z} for z in tasks])
-    return ep.returns
+                      options=[{"task": z} for z in tasks],
+                      keep_transitions=has_step_metrics(family))
+    return ep.returns, episode_metrics(family, ep.transitions, tasks)
+
+
+def has_step_metrics(env: gym.Env) -> bool:
+    """Whether ``env``'s family defines :meth:`~taskrl.tasks.base.TaskFamily.step_metrics`."""
+    cls = type(env.unwrapped)
+    return issubclass(cls, TaskFamily) and cls.step_metrics is not TaskFamily.step_metrics
+
+
+def episode_metrics(env: gym.Env, transitions: list[dict[str, np.ndarray]] | None,
+                    tasks: np.ndarray) -> dict[str, np.ndarray]:
+    """Each of the family's step metrics averaged over the steps of episode ``k`` (played for
+    ``tasks[k]``, kept by ``run_episodes(keep_transitions=True)``): ``{name: (n,)}``."""
+    if not transitions or not has_step_metrics(env):
+        return {}
+    family = type(env.unwrapped)
+    out: dict[str, np.ndarray] = {}
+    for k, tr in enumerate(transitions):
+        z = np.broadcast_to(tasks[k], (len(tr["obs"]), tasks.shape[-1]))
+        for name, values in family.step_metrics(tr["obs"], tr["actions"], tr["next_obs"],
+                                                z).items():
+            out.setdefault(name, np.zeros(len(transitions)))[k] = float(np.mean(values))
+    return out

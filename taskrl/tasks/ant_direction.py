@@ -91,6 +91,20 @@ class AntDirection(MujocoTaskFamily):
             AntDirection.reward_inputs(obs, action, next_obs, xp), z, xp)
 
     @staticmethod
+    def step_metrics(obs: Array, action: Array, next_obs: Array, z: Array,
+                     xp: ModuleType = np) -> dict[str, Array]:
+        """``direction_velocity``: the torso velocity along the commanded direction,
+        ``v_xy · (cos θ, sin θ)`` (positive: running the way the task says; an ant that only
+        stands scores ≈ 0 however high its alive bonus makes the return), and
+        ``on_direction``: 1 where the reward's 15° cone pays the speed."""
+        v = next_obs[..., AntDirection.VEL]
+        theta = z[..., 0]
+        along = v[..., 0] * xp.cos(theta) + v[..., 1] * xp.sin(theta)
+        speed = xp.sqrt(v[..., 0] ** 2 + v[..., 1] ** 2)
+        return {"direction_velocity": along,
+                "on_direction": xp.where(along > _COS_15 * speed, 1.0, 0.0)}
+
+    @staticmethod
     def terminal(next_obs: Array, xp: ModuleType = np) -> Array:
         """Torso height qpos[2] (= obs[0]) outside [0.2, 1], or a non-finite state."""
         z = next_obs[..., 0]

@@ -140,6 +140,15 @@ class TaskFamily(gym.Env):
         returns ``(...)``. ``xp`` is ``numpy`` or ``jax.numpy``.
         """
 
+    @staticmethod
+    def step_metrics(obs: Array, action: Array, next_obs: Array, z: Array,
+                     xp: ModuleType = np) -> dict[str, Array]:
+        """Per-step quantities besides the reward that say whether the task is done, each
+        ``(...)`` over the batch shape of :meth:`reward` (AntDirection: the velocity along the
+        commanded direction). The evaluation averages each over an episode's steps and
+        reports ``<name>`` (``eval/<name>`` in metrics.jsonl); none by default."""
+        return {}
+
     def achieved_goal(self, obs: Array, xp: ModuleType = np) -> Array:
         """Map observations ``(..., obs_dim)`` to the goal part of z they achieve (for HER)."""
         raise TaskRLError(

@@ -21,7 +21,7 @@ from taskrl.data import ReplayBuffer, TrajectoryCache
 from taskrl.data.trajectory import Trajectory
 from taskrl.registry import RELABELERS
 from taskrl.relabel import RelabelContext, make_relabeler
-from taskrl.rollout import collect_episode, evaluate_on_tasks
+from taskrl.rollout import collect_episode, evaluate_with_metrics
 from taskrl.rollout.env_state import get_env_state, set_env_state
 from taskrl.rollout.episodes import EVAL_SEED
 from taskrl.tasks.registry import make_family
@@ -151,17 +151,25 @@ class HindsightTrainer:
             env.reset(seed=EVAL_SEED + i)
 
     @staticmethod
-    def eval_result(returns: np.ndarray) -> dict[str, Any]:
-        return {"eval_return": float(np.mean(returns)), "eval_returns": returns.tolist()}
+    def eval_result(returns: np.ndarray, metrics: dict[str, np.ndarray] | None = None
+                    ) -> dict[str, Any]:
+        out: dict[str, Any] = {"eval_return": float(np.mean(returns)),
+                               "eval_returns": returns.tolist()}
+        for name, values in (metrics or {}).items():  # the family's step_metrics
+            out[name] = float(np.mean(values))
+            out[f"{name}_per_task"] = np.asarray(values).tolist()
+        return out
 
     def evaluate(self) -> dict[str, Any]:
         """Return of the deterministic policy on each fixed eval task (``eval_tasks`` of them,
-        in lockstep: one batched policy call per step; envs reseeded first)."""
+        in lockstep: one batched policy call per step; envs reseeded first), and the means of
+        the family's :meth:`~taskrl.tasks.base.TaskFamily.step_metrics` (logged as
+        ``eval/<name>``)."""
         self.reset_eval_envs()
-        returns = evaluate_on_tasks(
+        returns, metrics = evaluate_with_metrics(
             lambda: make_family(self.config.env), self.agent, self.eval_tasks, self._eval_envs
         )
-        return self.eval_result(returns)
+        return self.eval_result(returns, metrics)
 
     def acting_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None,
                       task: Any = None) -> Any:

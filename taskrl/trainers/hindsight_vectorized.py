@@ -39,7 +39,12 @@ import numpy as np
 from taskrl.atomic import write_atomic
 from taskrl.config import GHConfig, RunConfig, apply_overrides
 from taskrl.errors import NonFiniteEnvError, TaskRLError
-from taskrl.rollout.episodes import collect_episodes, run_episodes
+from taskrl.rollout.episodes import (
+    collect_episodes,
+    episode_metrics,
+    has_step_metrics,
+    run_episodes,
+)
 from taskrl.run import NonFiniteLossError, Run, read_metrics
 from taskrl.stop import RunStopped, StopRequest
 from taskrl.trainers.hindsight import HindsightTrainer
@@ -259,12 +264,18 @@ class VectorizedHindsight:
             return self._actions(obs.reshape(len(seeds), m, obs_dim), tasks, seeds, True)
 
         flat = tasks.reshape(-1, tasks.shape[-1])
+        metrics: dict[str, np.ndarray] = {}
         if getattr(envs[0], "batch_dynamics", False):  # the point families: one array step
             returns = envs[0].batch_returns(flat, lambda obs: policy(obs, None))
         else:
-            returns = run_episodes(envs, policy, options=[{"task": z} for z in flat]).returns
+            ep = run_episodes(envs, policy, options=[{"task": z} for z in flat],
+                              keep_transitions=has_step_metrics(envs[0]))
+            returns = ep.returns
+            metrics = episode_metrics(envs[0], ep.transitions, flat)
         returns = returns.reshape(len(seeds), m)
-        return {i: HindsightTrainer.eval_result(r) for i, r in zip(seeds, returns, strict=True)}
+        return {i: HindsightTrainer.eval_result(r, {k: v.reshape(len(seeds), m)[j]
+                                                    for k, v in metrics.items()})
+                for j, (i, r) in enumerate(zip(seeds, returns, strict=True))}
 
     # ---- the schedule of Run.train, per seed ------------------------------------------
     def _evaluate_and_log(self, writers: list[Any], rows: dict[int, dict[str, Any]]) -> None:

@@ -11,6 +11,7 @@ wrong sizes are one-line errors, the distributions have their support, evaluatio
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import jax.numpy as jnp
@@ -298,3 +299,45 @@ def test_every_relabeler_trains_on_every_family(name: str, agent: str, relabeler
     assert tr.buffer.size == stored * tr.env_steps
     assert np.isfinite(m["train_return"]) and "time/update_s" in m
     assert any(k.endswith("loss") or "loss" in k for k in m), m  # the agent did update
+
+
+def test_ant_direction_velocity_is_the_speed_along_the_commanded_direction() -> None:
+    """``step_metrics``: v_xy · (cos θ, sin θ) and whether the reward's 15° cone pays; an ant
+    running at 2 m/s along θ = 0 (and 10°, 20°, 180° off it) against θ = 0 and θ = π."""
+    obs = np.zeros((4, 105), np.float32)
+    for i, deg in enumerate([0.0, 10.0, 20.0, 180.0]):
+        obs[i, 13:15] = 2.0 * np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
+    a = np.zeros((4, 8), np.float32)
+    m = AntDirection.step_metrics(obs, a, obs, np.zeros((4, 1), np.float32))
+    np.testing.assert_allclose(m["direction_velocity"],
+                               2 * np.cos(np.radians([0.0, 10.0, 20.0, 180.0])), rtol=1e-5)
+    np.testing.assert_array_equal(m["on_direction"], [1.0, 1.0, 0.0, 0.0])
+    back = AntDirection.step_metrics(obs, a, obs, np.full((4, 1), math.pi, np.float32))
+    np.testing.assert_allclose(back["direction_velocity"], -m["direction_velocity"], atol=1e-5)
+
+
+def test_the_hindsight_evaluation_reports_the_familys_step_metrics() -> None:
+    """AntDirection's evaluation reports ``direction_velocity`` (``eval/direction_velocity``) (mean over tasks of each
+    episode's mean), equal to the metric recomputed from the same deterministic episodes;
+    families without step metrics log none."""
+    from taskrl.rollout import run_episodes
+    from taskrl.trainers.hindsight import HindsightTrainer
+
+    cfg = GHConfig(env="AntDirection:horizon=6", hidden=(16, 16), batch_size=8,
+                   steps_per_loop=6, updates_per_loop=1, replay_size=100, warmup_steps=6,
+                   eval_tasks=3, total_steps=12).validate()
+    tr = HindsightTrainer(cfg)
+    res = tr.evaluate()
+    assert len(res["direction_velocity_per_task"]) == 3
+    tr.reset_eval_envs()
+    tasks = np.asarray(tr.eval_tasks, np.float32)
+    ep = run_episodes(tr._eval_envs, lambda o, f: tr.agent.act(o, tasks, None, True),
+                      options=[{"task": z} for z in tasks], keep_transitions=True)
+    by_hand = [float(np.mean(AntDirection.step_metrics(t["obs"], t["actions"], t["next_obs"],
+                                                       np.broadcast_to(z, (len(t["obs"]), 1)))
+                             ["direction_velocity"])) for t, z in zip(ep.transitions, tasks,
+                                                                      strict=True)]
+    assert res["direction_velocity"] == pytest.approx(np.mean(by_hand), rel=1e-5)
+    np.testing.assert_allclose(ep.returns, res["eval_returns"], rtol=1e-5)
+    plain = HindsightTrainer(replace(cfg, env="HalfCheetahMultiObjective:horizon=6").validate())
+    assert set(plain.evaluate()) == {"eval_return", "eval_returns"}

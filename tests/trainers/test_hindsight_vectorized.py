@@ -151,3 +151,23 @@ def test_bad_groups_are_one_line_errors(group, tmp_path) -> None:
     with pytest.raises(TaskRLError, match="another config"):
         run_vectorized(TINY, SEEDS, root / "sweep", {"lr": 1e-4})
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_vectorized_evaluation_reports_the_familys_step_metrics(tmp_path) -> None:
+    """AntDirection's ``direction_velocity`` from the group's one lockstep evaluation equals
+    each seed's own trainer's (same initial policy per seed)."""
+    cfg = replace(TINY, env="AntDirection:horizon=5", eval_tasks=2, relabeler="none",
+                  total_steps=10, eval_every=10, checkpoint_every=10, steps_per_loop=5,
+                  warmup_steps=5)
+    runs = [Run.create(replace(cfg, seed=s).validate(), tmp_path / f"seed{s}") for s in SEEDS]
+    group = hv.VectorizedHindsight(runs, seed_axis="map")
+    try:
+        res = group.evaluate(list(range(len(SEEDS))))
+        for i, run in enumerate(runs):
+            own = run.trainer.evaluate()
+            assert res[i]["direction_velocity"] == pytest.approx(
+                own["direction_velocity"], rel=1e-4, abs=1e-6)
+            np.testing.assert_allclose(res[i]["eval_returns"], own["eval_returns"], rtol=1e-4)
+    finally:
+        for run in runs:
+            run.close()
