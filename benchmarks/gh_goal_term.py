@@ -21,6 +21,8 @@ Finished runs are skipped and unfinished ones resumed, so a killed invocation co
         --strategies none,advantage,air --goal-terms sparse
     python benchmarks/gh_goal_term.py --settings original --steps 5000 --seeds 3 \\
         --goal-terms sparse --strategies advantage,air --extra own_candidate=true
+    python benchmarks/gh_goal_term.py --settings original --steps 5000 --seeds 5 \\
+        --goal-terms sparse --jobs 2 --name gh_goal_term_sparse_5seeds   # Fig 3.4b, 5 seeds
 
 ``--extra key=value`` (repeatable) adds overrides to every run of the invocation: its entry in
 the JSON is named ``<settings> key=value ...`` (runs under ``ROOT/<that name>``), beside the plain
@@ -179,6 +181,9 @@ def main() -> None:
     p.add_argument("--root", default="runs/bench-gh_goal_term")
     p.add_argument("--extra", action="append", default=[], metavar="key=value",
                    help="overrides for every run (an entry of its own)")
+    p.add_argument("--name", default="gh_goal_term",
+                   help="results file (default gh_goal_term; another name keeps that file's "
+                   "entries apart, e.g. a 5-seed rerun of one goal term)")
     args = p.parse_args()
     strategies = [s for s in args.strategies.split(",") if s]
     terms = [t for t in args.goal_terms.split(",") if t]
@@ -191,7 +196,7 @@ def main() -> None:
     t0 = time.time()
     run_groups(root, args.settings, terms, strategies, args.seeds, args.steps, args.jobs,
                args.extra)
-    previous = previous_results("gh_goal_term") or {}
+    previous = previous_results(args.name) or {}
     entries = dict(previous.get("settings") or {})
     entries[entry_name(args.settings, args.extra)] = {
         "seeds": args.seeds, "total_steps": budget(args.settings, args.steps),
@@ -201,7 +206,7 @@ def main() -> None:
         "goal_terms": summarise(root, args.settings, terms, strategies, args.steps, args.extra),
     }
     res = {"settings": entries}
-    write_results("gh_goal_term", res, markdown(res))
+    write_results(args.name, res, markdown(res))
     print(markdown(res))
 
 
