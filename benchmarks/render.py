@@ -8,10 +8,23 @@ prose is hand-written, and every measured number or results table is a field the
 fills from ``benchmarks/results/*.json``, so a number cannot drift from its file:
 
 - ``{{NAME:path.to.value}}`` / ``{{NAME:path.to.value|FORMAT}}``: one value of
-  ``results/NAME.json``; ``path`` is dot-separated keys (list indices as numbers); ``FORMAT`` a
-  Python format spec (``.2f``, ``+.1f``, ``.0%``); ``|ratio`` writes ``2.23×``, ``|min`` a
-  number of seconds as minutes (``19 min``, ``4.4 min``). A negative number is written with the
-  minus sign U+2212, as the prose has it.
+  ``results/NAME.json``; ``path`` is dot-separated keys (list indices as numbers, ``-1`` the
+  last); ``FORMAT`` a Python format spec (``.2f``, ``+.1f``, ``.0%``); ``|ratio`` writes
+  ``2.23×``, ``|min`` a number of seconds as minutes (``19 min``, ``4.4 min``). A negative
+  number is written with the minus sign U+2212, as the prose has it.
+- Lists of values, reduced to one number before the format:
+  ``{{parity:pairs.ppo-hopper.runs.*.checkpoints.1:.eval_return|mean|.0f}}``. In a path, ``*``
+  takes every item of a list (or every value of a dict) and ``a:b`` a slice of a list (Python's:
+  ``1:`` all but the first, ``-5:`` the last five, ``0:3`` the first three); the rest of the path
+  applies to each item, so the path gives a list, nested once per ``*`` or slice. Between the
+  path and the format come reducers, applied left to right: ``mean``, ``std`` (population, as
+  numpy's default), ``min``, ``max``, ``sum``, ``len``, ``first``, ``last``, each over the list
+  flattened; ``NAME_each`` (``mean_each``, ``last_each``, ...) reduces each item of the outer list
+  on its own and gives the list of results, so ``eval_curves.*.eval_return.-5:|mean_each|std``
+  is the spread over seeds of each seed's mean of its last five evaluations. A reducer on a
+  value that is not a list, an unknown reducer, and a list left without a reducer stop the
+  render. ``min`` is a reducer while the value is a list and the minutes format once it is a
+  number: ``{{NAME:runs.*.wall_clock_s|max|min}}`` is the longest run in minutes.
 - ``{{table:NAME}}``: the body of ``results/NAME.md`` (the table the benchmark wrote beside its
   JSON, without its meta block), then one line with the run's command, date, commit and wall
   clock from the JSON's ``meta``.
@@ -52,21 +65,87 @@ def _load(name: str, cache: dict[str, Any]) -> dict[str, Any]:
     return cache[name]
 
 
+SLICE = re.compile(r"^(-?\d*):(-?\d*)$")
+
+
 def lookup(data: Any, path: str) -> Any:
-    """``data`` at the dot-separated ``path`` (keys; numbers index lists)."""
-    node = data
-    for part in path.split("."):
-        if isinstance(node, list):
-            try:
-                node = node[int(part)]
-            except (ValueError, IndexError):
-                raise RenderError(f"no item {part!r} in a list of {len(node)}") from None
-        elif isinstance(node, dict) and part in node:
-            node = node[part]
-        else:
-            keys = ", ".join(list(node)[:12]) if isinstance(node, dict) else type(node).__name__
-            raise RenderError(f"no key {part!r} (there: {keys})")
-    return node
+    """``data`` at the dot-separated ``path`` (keys; numbers index lists; ``*`` every item and
+    ``a:b`` a slice, the rest of the path applied to each item)."""
+    return _walk(data, path.split("."))
+
+
+def _walk(node: Any, parts: list[str]) -> Any:
+    if not parts:
+        return node
+    part, rest = parts[0], parts[1:]
+    if part == "*" and isinstance(node, (list, dict)):
+        items = list(node.values()) if isinstance(node, dict) else node
+        return [_walk(item, rest) for item in items]
+    if isinstance(node, list):
+        cut = SLICE.match(part)
+        if cut:
+            lo, hi = (int(x) if x else None for x in cut.groups())
+            return [_walk(item, rest) for item in node[lo:hi]]
+        try:
+            return _walk(node[int(part)], rest)
+        except (ValueError, IndexError):
+            raise RenderError(f"no item {part!r} in a list of {len(node)}") from None
+    if isinstance(node, dict) and part in node:
+        return _walk(node[part], rest)
+    keys = ", ".join(list(node)[:12]) if isinstance(node, dict) else type(node).__name__
+    raise RenderError(f"no key {part!r} (there: {keys})")
+
+
+def _flat(value: Any) -> list[Any]:
+    if isinstance(value, list):
+        return [x for item in value for x in _flat(item)]
+    return [value]
+
+
+def _numbers(values: list[Any], name: str) -> list[Any]:
+    if not values and name != "len":
+        raise RenderError(f"reducer {name!r} on an empty list")
+    for x in values:
+        if not isinstance(x, (int, float)):
+            raise RenderError(f"reducer {name!r} on a list holding {type(x).__name__} {x!r}")
+    return values
+
+
+def _mean(xs: list[Any]) -> float:
+    return sum(xs) / len(xs)
+
+
+def _std(xs: list[Any]) -> float:
+    m = _mean(xs)
+    return (sum((x - m) ** 2 for x in xs) / len(xs)) ** 0.5
+
+
+REDUCERS = {"mean": _mean, "std": _std, "min": min, "max": max, "sum": sum, "len": len,
+            "first": lambda xs: xs[0], "last": lambda xs: xs[-1]}
+"""Reducers over a flattened list of numbers (``std`` the population's, as numpy's default)."""
+
+
+def reduce_value(value: Any, name: str) -> Any:
+    """``value`` (a list, nested or not) reduced by ``name``: a key of ``REDUCERS``, or one with
+    ``_each`` appended, which reduces each item of the outer list and gives the list of results."""
+    each = name.endswith("_each")
+    base = name.removesuffix("_each")
+    if base not in REDUCERS:
+        raise RenderError(f"unknown reducer {name!r} (reducers: {', '.join(REDUCERS)}, "
+                          "each also as NAME_each)")
+    if not isinstance(value, list):
+        raise RenderError(f"reducer {name!r} on a {type(value).__name__}, not a list")
+    if each:
+        return [REDUCERS[base](_numbers(_flat(item), name)) for item in value]
+    return REDUCERS[base](_numbers(_flat(value), name))
+
+
+FORMATS = ("ratio", "min")
+"""The named formats; ``min`` is also a reducer, which it is while the value is a list."""
+
+
+def _is_reducer(name: str) -> bool:
+    return name.removesuffix("_each") in REDUCERS
 
 
 MINUS = "\u2212"
@@ -115,8 +194,21 @@ def render_field(expr: str, cache: dict[str, Any]) -> str:
         return f"{table_body(rest)}\n\n{meta_line(_load(rest, cache))}"
     if head == "meta":
         return meta_line(_load(rest, cache))
-    path, _, spec = rest.partition("|")
-    return format_value(lookup(_load(head, cache), path.strip()), spec.strip() or None)
+    path, *steps = (part.strip() for part in rest.split("|"))
+    value = lookup(_load(head, cache), path)
+    spec = None
+    for i, step in enumerate(steps):
+        last = i == len(steps) - 1
+        if _is_reducer(step) and (isinstance(value, list) or step not in FORMATS):
+            value = reduce_value(value, step)  # a reducer on a number stops here
+        elif not last or isinstance(value, list):
+            raise RenderError(f"unknown reducer {step!r} (reducers: {', '.join(REDUCERS)}, "
+                              "each also as NAME_each; the format comes last)")
+        else:
+            spec = step or None
+    if isinstance(value, list):
+        raise RenderError(f"a list of {len(value)} needs a reducer ({', '.join(REDUCERS)})")
+    return format_value(value, spec)
 
 
 def render(source: str, page: str = "page") -> str:

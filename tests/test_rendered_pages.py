@@ -41,3 +41,36 @@ def test_fields_fill_from_results_and_name_what_is_missing(tmp_path, monkeypatch
         with pytest.raises(render.RenderError, match=why) as e:
             render.render(f"ok\n{bad}\n", "page.md.in")
         assert "page.md.in line 2" in str(e.value)
+
+
+def test_wildcards_slices_and_reducers(tmp_path, monkeypatch):
+    monkeypatch.setattr(render, "RESULTS", tmp_path)
+    runs = [{"final": 1.0, "wall": 600, "ckpt": [{"r": 0.0}, {"r": 2.0}, {"r": 4.0}]},
+            {"final": 3.0, "wall": 1800, "ckpt": [{"r": 1.0}, {"r": 5.0}, {"r": 9.0}]}]
+    (tmp_path / "r.json").write_text(json.dumps({"runs": runs, "by": {"a": -2, "b": 6},
+                                                  "curve": [1, 2, 3, 4, 5, 6, 7]}))
+
+    def field(expr):
+        return render.render("{{r:" + expr + "}}")
+
+    assert field("runs.*.final|mean|.2f") == "2.00"
+    assert field("runs.*.final|std|.2f") == "1.00"  # population: sqrt(((1-2)^2 + (3-2)^2) / 2)
+    assert field("runs.*.ckpt.*.r|mean|.2f") == "3.50"  # flattened: 21 / 6
+    assert field("runs.*.ckpt.1:.r|mean|.2f") == "5.00"  # after the first: (2+4+5+9) / 4
+    assert field("runs.*.ckpt.*.r|mean_each|std|.2f") == "1.50"  # per-run means 2 and 5
+    assert field("runs.*.ckpt.-1.r|min") == "4" and field("runs.*.ckpt.*.r|max|.0f") == "9"
+    assert field("runs.*.ckpt.*.r|last_each|sum|.0f") == "13"
+    assert field("runs.*.ckpt.*.r|first_each|last|.0f") == "1"
+    assert field("runs.*.ckpt.*.r|len") == "6" and field("curve.-5:|len") == "5"
+    assert field("curve.0:3|sum") == "6" and field("curve.2:-2|mean|.1f") == "4.0"
+    assert field("by.*|min|+.0f") == "\u22122"  # * over a dict's values
+    assert field("runs.*.wall|max|min") == "30 min"  # min: a reducer on a list, then minutes
+    assert field("runs.0.wall|min") == "10 min"
+    for bad, why in [("runs.0.final|mean", "reducer 'mean' on a float, not a list"),
+                     ("runs.*.final|median|.2f", "unknown reducer 'median'"),
+                     ("runs.*.final|.2f", "unknown reducer '.2f'"),
+                     ("runs.*.final", "a list of 2 needs a reducer"),
+                     ("curve.9:|mean", "reducer 'mean' on an empty list"),
+                     ("runs.*.ckpt|mean", "reducer 'mean' on a list holding dict")]:
+        with pytest.raises(render.RenderError, match=why):
+            field(bad)
