@@ -14,7 +14,9 @@ resumed). Per ratio, from each seed's deterministic evaluations (``eval_every`` 
 - ``final``: the last evaluation's return;
 
 each with its mean over seeds and a 95 % percentile-bootstrap interval
-(:func:`taskrl.report.stats.mean_ci`), the per-seed values, and the learner steps taken.
+(:func:`taskrl.report.stats.mean_ci`), the per-seed values, and the learner steps taken; and the
+learner's diagnostics (``DIAGNOSTICS``: the policy std, KL_Σ / ε_Σ and KL_μ / ε_μ after the first
+10 %, α_Σ at the end).
 Writes ``benchmarks/results/<--name>.{json,md}``.
 
     python benchmarks/vmpo_replay_ratio_gym.py --preset vmpo-hopper --ratios 1,4,16 --seeds 5
@@ -33,9 +35,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR, Recorder, md_table
 from _runs import needs_steps, resume_command, run_queue, train_command
+from vmpo_variants import constraint_ratios
 
 from taskrl.report.stats import mean_ci
-from taskrl.run import read_metrics
+from taskrl.run import load_config, read_metrics
 
 
 def parity_threshold(pair: str, results: Path = RESULTS_DIR / "parity.json") -> float:
@@ -52,8 +55,13 @@ def seed_summary(run_dir: Path, threshold: float, budget: int) -> dict[str, Any]
     hit = np.flatnonzero(ret >= threshold)
     auc = float(np.sum(np.diff(steps) * (ret[1:] + ret[:-1]) / 2) / budget)
     learner = [r["learner_steps"] for r in rows if "learner_steps" in r]
-    return {"steps_to_threshold": float(steps[hit[0]]) if hit.size else None, "auc": auc,
-            "final": float(ret[-1]), "learner_steps": int(learner[-1]) if learner else 0}
+    out = {"steps_to_threshold": float(steps[hit[0]]) if hit.size else None, "auc": auc,
+           "final": float(ret[-1]), "learner_steps": int(learner[-1]) if learner else 0}
+    cfg = load_config(run_dir)
+    out.update(constraint_ratios(rows, budget, cfg.eps_alpha_sigma, cfg.eps_alpha_mu))
+    alpha_sigma = [r["alpha_sigma"] for r in rows if "alpha_sigma" in r]
+    out["final_alpha_sigma"] = float(np.mean(alpha_sigma[-1])) if alpha_sigma else None
+    return out
 
 
 def summarise(seeds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -64,7 +72,15 @@ def summarise(seeds: list[dict[str, Any]]) -> dict[str, Any]:
         mean, low, high = mean_ci(vals) if vals else (None, None, None)
         out[key] = {"mean": mean, "ci95": [low, high], "values": [s[key] for s in seeds]}
     out["learner_steps"] = seeds[0]["learner_steps"] if seeds else 0
+    for key in DIAGNOSTICS:  # the learner's means after the first 10 %, averaged over seeds
+        vals = [s[key] for s in seeds if s.get(key) is not None]
+        out[key] = float(np.mean(vals)) if vals else None
     return out
+
+
+DIAGNOSTICS = ("kl_sigma_over_eps", "kl_mu_over_eps", "policy_std", "final_alpha_sigma")
+"""Per ratio (means over seeds): KL_Σ / ε_Σ, KL_μ / ε_μ and the policy std after the first 10 %
+of training (``vmpo_variants.constraint_ratios``), and α_Σ at the end."""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -120,12 +136,14 @@ def main(argv: list[str] | None = None) -> None:
 
         rows.append([f"{r:g}", summary["learner_steps"],
                      f"{summary['reached']}/{args.seeds}", cell("steps_to_threshold"),
-                     cell("auc"), cell("final")])
+                     cell("auc"), cell("final"), f"{summary['policy_std']:.2f}",
+                     f"{summary['kl_sigma_over_eps']:.2f}", f"{summary['final_alpha_sigma']:.3g}"])
     lines = [(f"{args.preset} at {args.steps} env steps, {args.seeds} seeds; threshold "
              f"{threshold:.0f} ({res['threshold_source']}); means over seeds with 95 % "
              "bootstrap intervals; steps to threshold over the seeds that reached it."), "",
              md_table(["replay ratio", "learner steps", "reached", "steps to threshold",
-                       "AUC (mean eval return)", "final eval return"], rows)]
+                       "AUC (mean eval return)", "final eval return", "policy std",
+                       "KL_Σ / ε_Σ", "α_Σ at the end"], rows)]
     rec.write(res, lines)
     print("\n".join(lines))
 

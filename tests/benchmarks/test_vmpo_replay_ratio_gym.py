@@ -15,10 +15,18 @@ import vmpo_replay_ratio_gym as rr
 
 
 def _run_dir(tmp_path: Path, curve: list[tuple[int, float]]) -> Path:
+    import yaml
+
+    from taskrl.presets import get_preset
+
     d = tmp_path / "run"
     d.mkdir()
-    rows = [{"env_steps": s, "eval_return": r, "learner_steps": s // 10} for s, r in curve]
+    cfg = get_preset("vmpo-hopper")
+    rows = [{"env_steps": s, "eval_return": r, "learner_steps": s // 10,
+             "kl_cov": (s / 100) * cfg.eps_alpha_sigma, "kl_mean": cfg.eps_alpha_mu,
+             "policy_std": 0.5, "alpha_sigma": 0.01 * s} for s, r in curve]
     (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     return d
 
 
@@ -29,6 +37,10 @@ def test_seed_summary_by_hand(tmp_path: Path) -> None:
     # trapezoids: 100·25 + 100·100 + 100·120 = 24500, over the budget 300
     assert s["auc"] == pytest.approx(24500 / 300)
     assert s["final"] == 90.0 and s["learner_steps"] == 30
+    # learner rows after 10 % of the budget (steps 100, 200, 300): KL_Σ / ε_Σ 1, 2, 3
+    assert s["kl_sigma_over_eps"] == pytest.approx(2.0)
+    assert s["kl_mu_over_eps"] == pytest.approx(1.0) and s["policy_std"] == pytest.approx(0.5)
+    assert s["final_alpha_sigma"] == pytest.approx(3.0)
     never = rr.seed_summary(d, threshold=1000.0, budget=300)
     assert never["steps_to_threshold"] is None
     summary = rr.summarise([s, never])
@@ -36,6 +48,7 @@ def test_seed_summary_by_hand(tmp_path: Path) -> None:
     assert summary["steps_to_threshold"]["mean"] == 200.0
     assert summary["steps_to_threshold"]["values"] == [200.0, None]
     assert summary["final"]["mean"] == 90.0
+    assert summary["kl_sigma_over_eps"] == pytest.approx(2.0)
 
 
 @pytest.mark.slow
