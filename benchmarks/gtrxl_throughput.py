@@ -131,7 +131,7 @@ def _learner_batch(seed: int = 0):
 
 
 def _jax_learner(rel_pos: str = "shift", precision: str | None = None, microbatches: int = 1,
-                 scan_layers: bool = True):
+                 scan_layers: bool = False):
     """Returns ``(update, forward)`` closures, each running one call to completion.
 
     ``microbatches`` k > 1: the V-MPO learner's way with ``learner_microbatches=k``
@@ -279,8 +279,8 @@ def _torch_learner():
 MICRO = "shift, 4 micro-batches"
 """The variant the thesis-size presets train with (``learner_microbatches=4``): the learner's
 figure ``learner_seconds_per_update``; ``shift`` is the same update in one batch."""
-LOOP = "shift, layers as a Python loop (no nn.scan)"
-"""``shift`` with ``GTrXL(scan_layers=False)``: the scanned layers against the loop."""
+SCAN = "shift, layers under nn.scan"
+"""``shift`` with ``GTrXL(scan_layers=True)``: the scanned layers against the default loop."""
 
 ONEDNN_FLAGS = "--xla_cpu_use_onednn=true"
 """XLA:CPU with oneDNN for dots (and the fusions oneDNN takes), the learner variant that
@@ -293,7 +293,7 @@ def _learner_variants(with_torch: bool, variants: bool) -> dict[str, dict]:
         "shift": {"kind": "shift", "env": {}},
         MICRO: {"kind": "shift-mb4", "env": {}},
         "shift, oneDNN": {"kind": "shift", "env": {"XLA_FLAGS": ONEDNN_FLAGS}},
-        LOOP: {"kind": "shift-loop", "env": {}},
+        SCAN: {"kind": "shift-scan", "env": {}},
     }
     if variants:
         out["table"] = {"kind": "table", "env": {}}
@@ -313,7 +313,7 @@ def _worker(kind: str) -> int:
         rel_pos = "table" if kind == "table" else "shift"
         update, forward = _jax_learner(rel_pos, "float32" if kind == "shift-f32" else None,
                                        4 if kind == "shift-mb4" else 1,
-                                       scan_layers=kind != "shift-loop")
+                                       scan_layers=kind == "shift-scan")
         import jax
 
         version = jax.__version__
@@ -407,7 +407,7 @@ def bench_learner(repeats: int, with_torch: bool, variants: bool) -> dict:
         res["micro_over_one_batch_paired_median"] = _median(
             [a / b for a, b in zip(wall[MICRO], wall["shift"], strict=True)])
     res["scan_over_loop_paired_median"] = _median(
-        [a / b for a, b in zip(wall["shift"], wall[LOOP], strict=True)])
+        [a / b for a, b in zip(wall[SCAN], wall["shift"], strict=True)])
     return res
 
 
@@ -544,8 +544,8 @@ def _markdown(res: dict) -> str:
             f"/ one batch: {lr['micro_over_one_batch_paired_median']:.2f}x."
         )
     if "scan_over_loop_paired_median" in lr:
-        lines.append(f"Layers under `nn.scan` (shift) / the same layers as a Python loop: paired "
-                     f"median {lr['scan_over_loop_paired_median']:.2f}x the time.")
+        lines.append(f"Layers under `nn.scan` / the same layers as a Python loop (shift, the "
+                     f"default): paired median {lr['scan_over_loop_paired_median']:.2f}x the time.")
     if res.get("flags"):
         lines += ["", "| learner, subprocess | s / update | CPU-s | load before |",
                   "| --- | --- | --- | --- |"]

@@ -258,11 +258,23 @@ def _map_gtrxl_dicts(tree: Any, convert: Any, keys: list[str]) -> Any:
     return tree
 
 
+def has_scanned_layers(tree: Any) -> bool:
+    """Whether a GTrXL's params in ``tree`` are in the scanned layout (``layers``)."""
+    found = []
+
+    def mark(d: dict[str, Any]) -> dict[str, Any]:
+        found.append(True)
+        return d
+
+    _map_gtrxl_dicts(tree, mark, [SCANNED_LAYERS])
+    return bool(found)
+
+
 def stack_layer_params(tree: Any, num_layers: int) -> Any:
     """Per-layer GTrXL parameters (``layer_0`` ... ``layer_{L-1}``, the loop layout) stacked
     into the scanned layout (``layers``, a leading layer axis), wherever a GTrXL's params sit
-    in ``tree``: the params, their target copy, optimiser moments that mirror them. Used to
-    read checkpoints written before the layers were scanned."""
+    in ``tree``: the params, their target copy, optimiser moments that mirror them (a
+    checkpoint of one layout read by a model of the other: ``VMPOTrainer.upgrade_checkpoint_arrays``)."""
     names = [f"layer_{i}" for i in range(num_layers)]
 
     def convert(d: dict[str, Any]) -> dict[str, Any]:
@@ -313,10 +325,13 @@ class GTrXL(nn.Module):
     """LayerNorm on the raw inputs before the input projection (thesis 003 App. C)."""
     rel_pos: RelPos = "shift"
     """Relative-position formulation: ``"shift"`` (skewed scores) or ``"table"``."""
-    scan_layers: bool = True
-    """Layers under :func:`flax.linen.scan` (params stacked under ``layers``, the layer body
-    compiled once); False: a Python loop of ``layer_0`` ... (the layout before scanning,
-    :func:`stack_layer_params` converts it). Both compute the same function."""
+    scan_layers: bool = False
+    """True: the layers under :func:`flax.linen.scan` (params stacked under ``layers``, one
+    layer body compiled); False (default): a Python loop of ``layer_0`` ... Both compute the
+    same function (tested); :func:`stack_layer_params` / :func:`unstack_layer_params` convert
+    the params. The loop is the default because it is faster here: the scanned update takes
+    1.11x the loop's time on XLA:CPU (benchmarks/results/gtrxl_throughput.json,
+    ``scan_over_loop_paired_median``)."""
 
     def initial_memory(self, batch: int) -> tuple[jax.Array, jax.Array]:
         """Empty memory: ``(zeros (L, B, M, D), all-False (B, M))``. Needs no params."""
@@ -336,7 +351,7 @@ class GTrXL(nn.Module):
             x = nn.LayerNorm(name="ln_in")(x)
         e = nn.Dense(self.d_model, name="embed")(x)
         layer = (self.num_heads, self.mlp_ratio, self.memory_len, self.gate_bias, self.rel_pos)
-        if self.scan_layers:  # one layer body compiled once, scanned over the stacked params
+        if self.scan_layers:  # one layer body, scanned over the stacked params
             stack = nn.scan(GTrXLLayer, variable_axes={"params": 0}, split_rngs={"params": True},
                             in_axes=(0, nn.broadcast), length=self.num_layers)
             e, new_memory = stack(*layer, name=SCANNED_LAYERS)(e, memory, bias)

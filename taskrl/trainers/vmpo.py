@@ -388,23 +388,27 @@ class VMPOTrainer:
                 "envs": self.sampler.state_meta()}
 
     def upgrade_checkpoint_arrays(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """A GTrXL checkpoint of the per-layer layout (``layer_0`` ..., written before the
-        layers were scanned) in the scanned one (:func:`~taskrl.nets.gtrxl.stack_layer_params`);
-        any other checkpoint unchanged."""
+        """A GTrXL checkpoint of the other parameter layout (per-layer ``layer_0`` ... or the
+        scanned ``layers``, :attr:`~taskrl.nets.gtrxl.GTrXL.scan_layers`) in this trainer's
+        (:func:`~taskrl.nets.gtrxl.stack_layer_params` / ``unstack_layer_params``); any other
+        checkpoint unchanged."""
         from taskrl.agents.state import state_from_leaves, state_to_leaves
-        from taskrl.nets.gtrxl import stack_layer_params, unstack_layer_params
+        from taskrl.nets.gtrxl import has_scanned_layers, stack_layer_params, unstack_layer_params
 
         leaves = arrays_to_leaves(arrays)
         if self.config.core != "gtrxl" or len(leaves) == len(self.agent.state_leaves()):
             return arrays
         layers = self.config.core_layers
-        legacy = unstack_layer_params(self.agent.state, layers)
+        scanned = has_scanned_layers(self.agent.state.params)
+        to_other, back = ((unstack_layer_params, stack_layer_params) if scanned
+                          else (stack_layer_params, unstack_layer_params))
         try:
-            old = state_from_leaves(legacy, leaves)
+            old = state_from_leaves(to_other(self.agent.state, layers), leaves)
         except ValueError:
             return arrays  # another config: verify_checkpoint says what does not fit
-        upgraded = leaves_to_arrays(state_to_leaves(stack_layer_params(old, layers)))
-        return {**{k: v for k, v in arrays.items() if not k.startswith(AGENT_PREFIX + "/")}, **upgraded}
+        upgraded = leaves_to_arrays(state_to_leaves(back(old, layers)))
+        return {**{k: v for k, v in arrays.items() if not k.startswith(AGENT_PREFIX + "/")},
+                **upgraded}
 
     def load_state(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self.agent.load_state_leaves(arrays_to_leaves(arrays))

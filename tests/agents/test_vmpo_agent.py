@@ -118,9 +118,9 @@ def test_microbatched_learner_step_equals_the_full_batch_step(core):
     order aside), from a core state with history in it (GTrXL memory is batch axis 1).
     Adam turns float noise in a near-zero gradient entry into up to a few % of a step
     (lr 1e-4), so parameters are compared to 2e-5; a wrong gradient moves entries by ≈ lr
-    per step. Entries whose gradient is at float noise itself (RMS < 1e-6; the scanned
-    GTrXL's layer-0 W_R has one, ≈ 4e-9, that Adam turns into 0.4 of a step) are only held
-    to Adam's largest step. tests/nets/test_microbatch.py compares the gradients themselves."""
+    per step. Entries whose gradient is at float noise itself (RMS < 1e-6; the GTrXL under
+    nn.scan has one in layer 0's W_R, ≈ 4e-9, that Adam turns into 0.4 of a step) are only
+    held to Adam's largest step. tests/nets/test_microbatch.py compares the gradients themselves."""
     net = VMPONetwork(ACT, core, CORES[core], head_hidden=16, num_tasks=K)
     rng = np.random.default_rng(0)
     b, n = 8, 5

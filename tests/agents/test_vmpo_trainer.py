@@ -120,10 +120,10 @@ def test_vmpo_mlp_solves_inverted_pendulum() -> None:
     assert result["eval_return"] >= 900, result["eval_returns"]
 
 
-def test_a_checkpoint_of_per_layer_gtrxl_params_resumes_through_the_conversion(tmp_path) -> None:
-    """A GTrXL checkpoint written before the layers were scanned (``layer_0``, ``layer_1``
-    params, and Adam's moments and π_old of the same layout) resumes: the trainer stacks it
-    into the scanned layout and gets exactly the state that was saved."""
+def test_a_checkpoint_of_the_other_gtrxl_layout_resumes_through_the_conversion(tmp_path) -> None:
+    """A GTrXL checkpoint whose params (and Adam's moments and π_old) are in the scanned layout
+    (``layers``, ``GTrXL(scan_layers=True)``) resumes in a trainer of the per-layer layout
+    (``layer_0``, ``layer_1``, the default), and gets exactly the state that was saved."""
     from taskrl.agents.state import state_to_leaves
     from taskrl.checkpoint import (
         arrays_to_leaves,
@@ -132,22 +132,22 @@ def test_a_checkpoint_of_per_layer_gtrxl_params_resumes_through_the_conversion(t
         load_checkpoint,
         save_checkpoint,
     )
-    from taskrl.nets.gtrxl import unstack_layer_params
+    from taskrl.nets.gtrxl import stack_layer_params
 
     cfg = replace(TINY, env="CueRecall", core="gtrxl", core_layers=2, d_model=16, num_heads=2,
                   memory_len=4, n_envs=2, segment_length=4, batch_size=2, total_steps=16,
                   eval_every=16, checkpoint_every=16, eval_episodes=1).validate()
     run = Run.create(cfg, tmp_path / "r")
     run.train(progress=False)
-    legacy = unstack_layer_params(run.trainer.agent.state, 2)
+    other = stack_layer_params(run.trainer.agent.state, 2)
     run.close()
     (path,) = list_checkpoints(tmp_path / "r" / "checkpoints")
     arrays, meta = load_checkpoint(path)
     saved = arrays_to_leaves(arrays)
-    old = {**{k: v for k, v in arrays.items() if not k.startswith("agent/")},
-           **leaves_to_arrays(state_to_leaves(legacy))}
-    assert len(arrays_to_leaves(old)) > len(saved)  # per-layer leaves: more arrays
-    save_checkpoint(path, old, meta)
+    written = {**{k: v for k, v in arrays.items() if not k.startswith("agent/")},
+               **leaves_to_arrays(state_to_leaves(other))}
+    assert len(arrays_to_leaves(written)) < len(saved)  # stacked leaves: fewer arrays
+    save_checkpoint(path, written, meta)
     resumed = Run.resume(tmp_path / "r")
     try:
         got = resumed.trainer.agent.state_leaves()

@@ -19,6 +19,7 @@ from taskrl.nets.gtrxl import (
     GTrXL,
     _skew,
     attention_mask,
+    has_scanned_layers,
     stack_layer_params,
     unstack_layer_params,
 )
@@ -287,22 +288,25 @@ def test_bad_head_count():
 
 
 def test_scanned_layers_equal_the_loop_in_outputs_and_gradients(net):
-    """``scan_layers`` (the default, one layer body under ``nn.scan``) and the Python loop of
+    """``scan_layers=True`` (one layer body under ``nn.scan``) and the default Python loop of
     ``layer_0`` ... compute the same function: the loop's params stacked by
     :func:`stack_layer_params` give the scanned model the loop's outputs, next memory and
     gradients (the gradients stacked the same way), over two segments with resets."""
-    loop = GTrXL(**CFG, scan_layers=False)
+    scan = GTrXL(**CFG, scan_layers=True)
     x, resets = net["x"][:, :T], net["resets"][:, :T]
-    p_loop = loop.init(jax.random.key(5), x, net["mem0"], net["valid0"], resets)
+    p_loop = net["params"]
     assert {"layer_0", "layer_1"} <= set(p_loop["params"]) and "layers" not in p_loop["params"]
     p_scan = stack_layer_params(p_loop, CFG["num_layers"])
-    assert jax.tree.structure(p_scan) == jax.tree.structure(net["params"])
+    own = scan.init(jax.random.key(5), x, net["mem0"], net["valid0"], resets)
+    assert jax.tree.structure(p_scan) == jax.tree.structure(own)
+    assert has_scanned_layers(p_scan) and not has_scanned_layers(p_loop)
+    apply_scan = jax.jit(scan.apply)
     mem, valid = net["mem0"], net["valid0"]
     mem_s, valid_s = mem, valid
     for seg in range(2):
         xs, rs = net["x"][:, seg * T:(seg + 1) * T], net["resets"][:, seg * T:(seg + 1) * T]
-        out, mem, valid = loop.apply(p_loop, xs, mem, valid, rs)
-        out_s, mem_s, valid_s = net["apply"](p_scan, xs, mem_s, valid_s, rs)
+        out, mem, valid = net["apply"](p_loop, xs, mem, valid, rs)
+        out_s, mem_s, valid_s = apply_scan(p_scan, xs, mem_s, valid_s, rs)
         np.testing.assert_allclose(out_s, out, atol=ATOL)
         np.testing.assert_allclose(mem_s, mem, atol=ATOL)
         np.testing.assert_array_equal(valid_s, valid)
@@ -310,8 +314,8 @@ def test_scanned_layers_equal_the_loop_in_outputs_and_gradients(net):
     def loss(model):
         return lambda p: jnp.mean(model.apply(p, x, net["mem0"], net["valid0"], resets)[0] ** 2)
 
-    g_loop = jax.grad(loss(loop))(p_loop)
-    g_scan = jax.grad(loss(net["model"]))(p_scan)
+    g_loop = jax.grad(loss(net["model"]))(p_loop)
+    g_scan = jax.grad(loss(scan))(p_scan)
     for a, b in zip(jax.tree.leaves(stack_layer_params(g_loop, CFG["num_layers"])),
                     jax.tree.leaves(g_scan), strict=True):
         np.testing.assert_allclose(b, a, atol=ATOL)
@@ -325,10 +329,10 @@ def test_stacking_layer_params_round_trips_through_optimiser_states(net):
 
     tree = {"core": {"net": net["params"]["params"]}, "head": {"w": jnp.ones(3)}}
     opt = optax.adam(1e-3).init(tree)
-    legacy = unstack_layer_params((tree, opt), CFG["num_layers"])
-    assert set(legacy[0]["core"]["net"]) == {"embed", "ln_in", "layer_0", "layer_1"}
-    assert set(legacy[1][0].mu["core"]["net"]) == {"embed", "ln_in", "layer_0", "layer_1"}
-    back = stack_layer_params(legacy, CFG["num_layers"])
+    scanned = stack_layer_params((tree, opt), CFG["num_layers"])
+    assert set(scanned[0]["core"]["net"]) == {"embed", "ln_in", "layers"}
+    assert set(scanned[1][0].mu["core"]["net"]) == {"embed", "ln_in", "layers"}
+    back = unstack_layer_params(scanned, CFG["num_layers"])
     assert jax.tree.structure(back) == jax.tree.structure((tree, opt))
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves((tree, opt)), strict=True):
         np.testing.assert_array_equal(a, b)
