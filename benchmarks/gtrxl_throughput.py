@@ -279,7 +279,7 @@ def _torch_learner():
 MICRO = "shift, 4 micro-batches"
 """The variant the thesis-size presets train with (``learner_microbatches=4``): the learner's
 figure ``learner_seconds_per_update``; ``shift`` is the same update in one batch."""
-SCAN = "shift, layers under nn.scan"
+SCAN = "shift, scanned layers"
 """``shift`` with ``GTrXL(scan_layers=True)``: the scanned layers against the default loop."""
 
 ONEDNN_FLAGS = "--xla_cpu_use_onednn=true"
