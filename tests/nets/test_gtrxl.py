@@ -314,8 +314,8 @@ def test_scanned_layers_equal_the_loop_in_outputs_and_gradients(net):
     def loss(model):
         return lambda p: jnp.mean(model.apply(p, x, net["mem0"], net["valid0"], resets)[0] ** 2)
 
-    g_loop = jax.grad(loss(net["model"]))(p_loop)
-    g_scan = jax.grad(loss(scan))(p_scan)
+    g_loop = jax.jit(jax.grad(loss(net["model"])))(p_loop)  # jitted: one compile each, not
+    g_scan = jax.jit(jax.grad(loss(scan)))(p_scan)  # hundreds of op-by-op dispatches
     for a, b in zip(jax.tree.leaves(stack_layer_params(g_loop, CFG["num_layers"])),
                     jax.tree.leaves(g_scan), strict=True):
         np.testing.assert_allclose(b, a, atol=ATOL)
