@@ -44,6 +44,7 @@ from _runs import needs_steps, resume_command, run_queue, train_command
 from gh_point import LATE_EVALS, ci95, steps_to_reach
 
 from taskrl.report import aggregate, find_run_dirs, load_curves
+from taskrl.report.stats import margin_in_se
 from taskrl.run import read_metrics
 
 GOAL_TERMS = {"dense": "PointReacher", "sparse": "PointReacher:sparse=1"}
@@ -129,11 +130,8 @@ def summarise(root: Path, settings: str, terms: list[str], strategies: list[str]
                    "curve_std": std.tolist()}
             if none_finals is not None and group is not none and len(finals) > 1 \
                     and len(none_finals) > 1:
-                se_diff = float(np.sqrt(finals.var(ddof=1) / len(finals)
-                                        + none_finals.var(ddof=1) / len(none_finals)))
-                row["margin_vs_none"] = float(finals.mean() - none_finals.mean())
-                row["margin_vs_none_in_se"] = (row["margin_vs_none"] / se_diff if se_diff > 0
-                                               else None)
+                row["margin_vs_none"], row["margin_vs_none_in_se"] = margin_in_se(finals,
+                                                                                  none_finals)
                 reach = steps_to_reach(steps_s, mean, float(none_mean[-1]))
                 row["steps_fraction_to_none_final"] = (None if reach is None
                                                        else reach / float(none_steps[-1]))

@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 from typing import Any
@@ -111,16 +112,7 @@ def _numbers(values: list[Any], name: str) -> list[Any]:
     return values
 
 
-def _mean(xs: list[Any]) -> float:
-    return sum(xs) / len(xs)
-
-
-def _std(xs: list[Any]) -> float:
-    m = _mean(xs)
-    return (sum((x - m) ** 2 for x in xs) / len(xs)) ** 0.5
-
-
-REDUCERS = {"mean": _mean, "std": _std, "min": min, "max": max, "sum": sum, "len": len,
+REDUCERS = {"mean": statistics.fmean, "std": statistics.pstdev, "min": min, "max": max, "sum": sum, "len": len,
             "first": lambda xs: xs[0], "last": lambda xs: xs[-1]}
 """Reducers over a flattened list of numbers (``std`` the population's, as numpy's default)."""
 

@@ -135,11 +135,13 @@ def trial_start_features(agents: list[Any], env_name: str, episodes: int, seed: 
                     for i, j in enumerate(ids):
                         if active[i] and new_trial[i] and infos[i]["phase"] == "trial":
                             feats[a_i][j, infos[i]["trial_index"]] = f[i]
-                actions = None
+                # every agent advances its memory on the same observations; the first one acts
+                acts = []
                 for a_i, agent in enumerate(agents):
                     act, cores[a_i] = agent.act(o, cores[a_i], first, None, deterministic=True,
                                                 behaviour=False)
-                    actions = act if a_i == 0 else actions
+                    acts.append(act)
+                actions = acts[0]
                 first[:] = False
                 for i, e in enumerate(group):
                     if not active[i]:
