@@ -29,6 +29,8 @@ on 2 idle cores (``--families`` runs one family: HalfCheetah ≈ 1.5 h, Ant ≈ 
 
     python benchmarks/gh_mujoco.py                                  # 5 seeds × 450k
     python benchmarks/gh_mujoco.py --families AntDirection --seeds 5
+    python benchmarks/gh_mujoco.py --families HalfCheetahMultiObjective \
+        --strategies none,advantage,air --name gh_mujoco_halfcheetah_450k  # ≈ 1.1 h
     python benchmarks/gh_mujoco.py --steps 150000 --seeds 3 --own-candidate true --name gh_mujoco
                                                                     # the earlier 150k run
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
@@ -86,12 +88,12 @@ def _finished(run_dir: Path) -> bool:
     return bool(steps) and total is not None and max(steps) >= total
 
 
-def run_all(root: Path, families: list[str], seeds: int, jobs: int, settings: dict[str, list[str]]
-            ) -> None:
+def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, jobs: int,
+            settings: dict[str, list[str]]) -> None:
     trials = []
     for env in families:
         prefix = FAMILIES[env]
-        for strategy in STRATEGIES:
+        for strategy in strategies:
             for seed in range(seeds):
                 run_dir = root / env / strategy / f"seed{seed}"
                 if not (run_dir / "config.yaml").exists():
@@ -125,14 +127,14 @@ def final_metric(run_dirs: list[Path], key: str) -> list[float]:
     return out
 
 
-def summarise(root: Path, families: list[str], seeds: int, wall_s: float, quick: bool,
-              settings: dict[str, list[str]]) -> dict:
-    out: dict = {"seeds": seeds, "strategies": list(STRATEGIES), "quick": quick,
+def summarise(root: Path, families: list[str], strategies: list[str], seeds: int, wall_s: float,
+              quick: bool, settings: dict[str, list[str]]) -> dict:
+    out: dict = {"seeds": seeds, "strategies": list(strategies), "quick": quick,
                  "wall_clock_s": round(wall_s, 1), "overrides": settings, "envs": {}}
     for env in families:
         dirs = find_run_dirs([root / env])
         curves = load_curves(dirs)
-        by = {s: [c for c in curves if c.label == s] for s in STRATEGIES}
+        by = {s: [c for c in curves if c.label == s] for s in strategies}
         none_steps, none_mean, _ = aggregate(by["none"])
         none_final, none_budget = float(none_mean[-1]), float(none_steps[-1])
         none_finals = [c.returns[-1] for c in by["none"]]
@@ -195,6 +197,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=450_000)
     p.add_argument("--families", default=",".join(FAMILIES),
                    help=f"comma-separated subset of {', '.join(FAMILIES)}")
+    p.add_argument("--strategies", default=",".join(STRATEGIES),
+                   help=f"comma-separated subset of {', '.join(STRATEGIES)} (none is required)")
     p.add_argument("--own-candidate", choices=("true", "false"), default="false",
                    help="the trajectory's own task among the K candidates (the original code)")
     p.add_argument("--jobs", type=int, default=2)
@@ -207,6 +211,11 @@ def main(argv: list[str] | None = None) -> None:
     unknown = sorted(set(families) - set(FAMILIES))
     if unknown:
         raise SystemExit(f"gh_mujoco: unknown families {unknown}; choose from {list(FAMILIES)}")
+    strategies = [s for s in args.strategies.split(",") if s]
+    bad = sorted(set(strategies) - set(STRATEGIES))
+    if bad or "none" not in strategies:
+        raise SystemExit(f"gh_mujoco: --strategies must include none and come from "
+                         f"{list(STRATEGIES)} (got {args.strategies!r})")
     name = args.name or ("gh_mujoco_quick" if args.quick else f"gh_mujoco_{args.steps // 1000}k")
     out_dir = Path(args.out_dir) if args.out_dir else RESULTS
     rec = Recorder(name, out_dir, argv)
@@ -215,8 +224,8 @@ def main(argv: list[str] | None = None) -> None:
     settings = {env: overrides(env, args.steps, args.own_candidate == "true", args.quick)
                 for env in families}
     t0 = time.time()
-    run_all(root, families, seeds, args.jobs, settings)
-    res = summarise(root, families, seeds, time.time() - t0, args.quick, settings)
+    run_all(root, families, strategies, seeds, args.jobs, settings)
+    res = summarise(root, families, strategies, seeds, time.time() - t0, args.quick, settings)
     rec.write(res, markdown(res))
     write_report([root], out_dir / name)
     print(markdown(res))

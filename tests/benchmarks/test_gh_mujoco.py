@@ -30,3 +30,12 @@ def test_margin_in_standard_errors_by_hand():
     # means 3 and 1; sample variances 2 and 2 over 2 and 2: se = √(2/2 + 2/2) = √2
     assert margin_in_se([2.0, 4.0], [0.0, 2.0]) == (2.0, pytest.approx(2.0 / 2.0**0.5))
     assert margin_in_se([2.0], [0.0, 2.0]) == (1.0, None)
+
+
+@pytest.mark.parametrize("strategies", ["advantage,air", "none,hindsight"])
+def test_a_strategy_subset_without_none_or_with_an_unknown_name_is_a_one_line_error(
+        strategies: str, tmp_path: Path):
+    with pytest.raises(SystemExit, match="--strategies must include none"):
+        gh_mujoco.main(["--strategies", strategies, "--root", str(tmp_path), "--out-dir",
+                        str(tmp_path)])
+    assert not list(tmp_path.iterdir())  # nothing trained, nothing written
