@@ -19,7 +19,10 @@ here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``goal_p
 (``--probe-episodes``): the held-out R² of the hidden goal decoded from each seed's core features
 at every trial start (:mod:`taskrl.analysis.goal_probe`), beside an untrained network's; and
 ``wall_clock_s_per_million_env_steps``, the mean wall clock of the runs this invocation trained
-per million env steps (``--jobs`` at a time), to size a run. Writes
+per million env steps (``--jobs`` at a time, start-up and compilation included, so short runs
+overstate it) beside ``steady_s_per_million_env_steps``: the time between a run's last two
+checkpoints over the env steps between them (training plus one evaluation and one checkpoint per
+``eval_every``: what each further million costs), mean over the runs that have two. Writes
 ``benchmarks/results/<--name>.{json,md}``.
 
     python benchmarks/ml1_instructions.py --task reach --steps 3000000 --seeds 3 --jobs 2
@@ -79,6 +82,19 @@ def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
     return out
 
 
+def steady_seconds_per_million(run_dir: Path) -> float | None:
+    """Seconds per million env steps between the run's last two checkpoints (their file
+    times; the steps from their names), or None with fewer than two."""
+    from taskrl.checkpoint import list_checkpoints
+
+    ckpts = list_checkpoints(run_dir / "checkpoints")[-2:]
+    if len(ckpts) < 2:
+        return None
+    (a, b), (ta, tb) = ([int(c.stem.split("_")[1]) for c in ckpts],
+                        [c.stat().st_mtime for c in ckpts])
+    return (tb - ta) / (b - a) * 1e6 if b > a else None
+
+
 def success_ratio(arm: float, rewards: float) -> float:
     """Final test success of an arm over rewards-only's, the denominator floored at 0.01."""
     return float(arm / max(rewards, RATIO_FLOOR))
@@ -121,11 +137,14 @@ def main(argv: list[str] | None = None) -> None:
         for mode in modes:
             arms[mode]["goal_probe"] = probe_arm(dirs[mode], args.probe_episodes)
     walls = [r.wall_s for r in finished if r.wall_s]
+    steady = [x for runs in dirs.values() for d in runs if (x := steady_seconds_per_million(d))]
     res: dict[str, Any] = {"task": args.task, "suffix": args.suffix, "env_steps": args.steps,
                            "seeds": args.seeds, "eval_every": args.eval_every, "extra": args.extra,
                            "runs_trained_by_this_invocation": len(todo), "jobs": args.jobs,
                            "wall_clock_s_per_million_env_steps": (
                                float(np.mean(walls)) / args.steps * 1e6 if walls else None),
+                           "steady_s_per_million_env_steps": (
+                               float(np.mean(steady)) if steady else None),
                            "arms": arms}
     if "rewards" in arms:
         base = arms["rewards"]["final_test_success"]["mean"]
@@ -147,10 +166,16 @@ def main(argv: list[str] | None = None) -> None:
              "interval over seeds)."), "",
              md_table(["arm", "seeds", "test-goal success", "train-goal success",
                        "ratio vs rewards-only", "goal R² at trial 0"], rows)]
-    if res["wall_clock_s_per_million_env_steps"] is not None:
-        lines += ["", (f"Wall clock per million env steps: "
-                       f"{res['wall_clock_s_per_million_env_steps'] / 60:.0f} min per run, "
-                       f"{args.jobs} runs at a time on this machine.")]
+    wall, steady = (res["wall_clock_s_per_million_env_steps"],
+                    res["steady_s_per_million_env_steps"])
+    if wall is not None or steady is not None:
+        parts = [] if wall is None else [
+            (f"{wall / 60:.0f} min per run, {args.jobs} runs at a time on this machine, "
+             "start-up included")]
+        if steady is not None:
+            parts.append(f"{steady / 60:.0f} min per further million (last two checkpoints, "
+                         f"an evaluation every {args.eval_every})")
+        lines += ["", f"Wall clock per million env steps: {'; '.join(parts)}."]
     rec.write(res, lines)
     print("\n".join(lines))
 

@@ -4,6 +4,7 @@ and a tiny run end to end."""
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -52,3 +53,15 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     probe = res["arms"]["rewards"]["goal_probe"]
     assert len(probe["r2_mean"]) == 3 and len(probe["per_seed"]) == 1  # 3 trial starts
     assert res["wall_clock_s_per_million_env_steps"] > 0
+
+
+def test_steady_cost_comes_from_the_last_two_checkpoints_times(tmp_path: Path) -> None:
+    ckpts = tmp_path / "run" / "checkpoints"
+    ckpts.mkdir(parents=True)
+    assert ml1.steady_seconds_per_million(tmp_path / "run") is None
+    for steps, t in ((10_000, 1000.0), (20_000, 1030.0), (40_000, 1090.0)):
+        f = ckpts / f"ckpt_{steps:010d}.npz"
+        f.write_bytes(b"")
+        os.utime(f, (t, t))
+    # 60 s for the last 20 000 env steps: 3000 s per million
+    assert ml1.steady_seconds_per_million(tmp_path / "run") == pytest.approx(3000.0)
