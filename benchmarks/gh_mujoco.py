@@ -1,7 +1,8 @@
 """Sample efficiency of Generalized Hindsight on HalfCheetahMultiObjective and AntDirection
-(thesis 001, Fig 3.4 d, e).
+(thesis 001, Fig 3.4 d, e), and on Fetch with energy / safety (Fig 3.4 c, ``--families Fetch``).
 
-``--seeds`` seeds × {none, random, advantage, air} on both families, run as ``taskrl train``
+``--seeds`` seeds × {none, random, advantage, air} (``--strategies``; her too on Fetch) on
+``--families`` (default the two locomotion families), run as ``taskrl train``
 trials of the ``gh-<family>-<strategy>`` presets (the original SAC settings: 256-256, batch 256,
 γ 0.99, 100 updates per 1000 env steps, K = 100, N = 500, 25 fixed eval tasks) for ``--steps``
 env steps, evaluated every ``--steps / 10``. Every setting that differs from the presets is in
@@ -33,6 +34,8 @@ on 2 idle cores (``--families`` runs one family: HalfCheetah ≈ 1.5 h, Ant ≈ 
         --strategies none,advantage,air --name gh_mujoco_halfcheetah_450k  # ≈ 1.1 h
     python benchmarks/gh_mujoco.py --steps 150000 --seeds 3 --own-candidate true --name gh_mujoco
                                                                     # the earlier 150k run
+    python benchmarks/gh_mujoco.py --families Fetch --strategies none,her,air --steps 50000 \
+        --seeds 3 --name gh_fetch_50k                               # Fig 3.4c
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
 """
 
@@ -54,9 +57,13 @@ from _results import RESULTS_DIR as RESULTS
 from _results import Recorder, md_table
 from _runs import resume_command, run_queue, train_command
 
-STRATEGIES = ("none", "random", "advantage", "air")
+STRATEGIES = ("none", "random", "her", "advantage", "air")
+DEFAULT_STRATEGIES = ("none", "random", "advantage", "air")
 FAMILIES = {"HalfCheetahMultiObjective": "gh-halfcheetahmultiobjective",
-            "AntDirection": "gh-antdirection"}
+            "AntDirection": "gh-antdirection", "Fetch": "gh-fetch"}
+DEFAULT_FAMILIES = ("HalfCheetahMultiObjective", "AntDirection")
+HER_FAMILIES = ("Fetch",)
+"""Families with a goal part in z, so HER has something to relabel (``gh-fetch-her``)."""
 QUICK = ["total_steps=1200", "steps_per_loop=200", "warmup_steps=400", "eval_every=600",
          "checkpoint_every=1200", "updates_per_loop=5", "hidden=32,32", "cache_size=10",
          "n_candidates=10", "replay_size=10000"]
@@ -195,10 +202,11 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=450_000)
-    p.add_argument("--families", default=",".join(FAMILIES),
+    p.add_argument("--families", default=",".join(DEFAULT_FAMILIES),
                    help=f"comma-separated subset of {', '.join(FAMILIES)}")
-    p.add_argument("--strategies", default=",".join(STRATEGIES),
-                   help=f"comma-separated subset of {', '.join(STRATEGIES)} (none is required)")
+    p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
+                   help=(f"comma-separated subset of {', '.join(STRATEGIES)} (none is required; "
+                         f"her only on {', '.join(HER_FAMILIES)})"))
     p.add_argument("--own-candidate", choices=("true", "false"), default="false",
                    help="the trajectory's own task among the K candidates (the original code)")
     p.add_argument("--jobs", type=int, default=2)
@@ -216,6 +224,9 @@ def main(argv: list[str] | None = None) -> None:
     if bad or "none" not in strategies:
         raise SystemExit(f"gh_mujoco: --strategies must include none and come from "
                          f"{list(STRATEGIES)} (got {args.strategies!r})")
+    if "her" in strategies and set(families) - set(HER_FAMILIES):
+        raise SystemExit(f"gh_mujoco: --strategies her needs --families within "
+                         f"{list(HER_FAMILIES)} (HER relabels a goal; the others have none)")
     name = args.name or ("gh_mujoco_quick" if args.quick else f"gh_mujoco_{args.steps // 1000}k")
     out_dir = Path(args.out_dir) if args.out_dir else RESULTS
     rec = Recorder(name, out_dir, argv)

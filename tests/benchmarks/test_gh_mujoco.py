@@ -39,3 +39,10 @@ def test_a_strategy_subset_without_none_or_with_an_unknown_name_is_a_one_line_er
         gh_mujoco.main(["--strategies", strategies, "--root", str(tmp_path), "--out-dir",
                         str(tmp_path)])
     assert not list(tmp_path.iterdir())  # nothing trained, nothing written
+
+
+def test_her_outside_the_goal_families_is_a_one_line_error(tmp_path: Path):
+    with pytest.raises(SystemExit, match="--strategies her needs --families within"):
+        gh_mujoco.main(["--families", "Fetch,AntDirection", "--strategies", "none,her",
+                        "--root", str(tmp_path), "--out-dir", str(tmp_path)])
+    assert not list(tmp_path.iterdir())
