@@ -32,6 +32,8 @@ every checkpoint and the run's wall clock; per pair
   episodes. Shifting by R keeps the ratio meaningful when returns are negative (HalfCheetah):
   1 = parity, 0 = no better than random, < 0 = worse than random; it is null when P <= R (the
   peer learned nothing). ``return_ratio_plain = T / P`` is given too when P > 0.
+- ``return_ratio_ci95``: its 95 % percentile-bootstrap interval, each side's seeds resampled
+  on their own (:func:`taskrl.report.stats.ratio_ci`): how much of a ratio the seed spread allows.
 - ``mean_eval_over_checkpoints`` / ``peer_...``: each run's eval returns averaged over its
   checkpoints (step 0 included), then over seeds: how fast a learner gets there, not only where.
 - ``within_peer_seed_spread``: min over the peer's seeds <= T <= max over them
@@ -518,6 +520,8 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
               ) -> dict[str, Any]:
     """Per pair the rows described in the module docstring; a run in ``kept`` (its dir not on
     this machine: :func:`usable_kept`) is summarised from there, marked ``kept_from``."""
+    from taskrl.report.stats import ratio_ci
+
     kept = kept or {}
     out: dict[str, Any] = {}
     randoms: dict[str, float] = {}
@@ -547,6 +551,8 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
             "peer_final_eval_return_max": float(pf.max()),
             "random_policy_return": rnd,
             "return_ratio_vs_peer": (t - rnd) / (p - rnd) if p > rnd else None,
+            "return_ratio_ci95": (list(ratio_ci([r["final_eval_return"] for r in ours], pf,
+                                                offset=rnd)[1:]) if p > rnd else None),
             "return_ratio_plain": t / p if p > 0 else None,
             "within_peer_seed_spread": bool(pf.min() <= t <= pf.max()),
             "at_least_peer_seed_min": bool(t >= pf.min()),
@@ -593,6 +599,9 @@ def markdown(res: dict[str, Any]) -> str:
     def f(x: Any, d: int = 1) -> str:
         return "—" if x is None else f"{x:.{d}f}"
 
+    def ci(interval: list[float] | None) -> str:
+        return "" if interval is None else f" [{interval[0]:.2f}, {interval[1]:.2f}]"
+
     lines = [(f"Seeds {res['seeds']}, {res['eval_episodes']} deterministic evaluation episodes "
               f"per checkpoint, {res['jobs']} runs at a time on the `{res['backend']}` sweep "
               "backend. Ratio = (taskrl − random) / (peer − random) of the final eval returns "
@@ -621,7 +630,8 @@ def markdown(res: dict[str, Any]) -> str:
             f"{f(r['final_eval_return_std'])} | {r['peer']} | "
             f"{f(r['peer_final_eval_return_mean'])} ± {f(r['peer_final_eval_return_std'])} "
             f"[{f(r['peer_final_eval_return_min'])}, {f(r['peer_final_eval_return_max'])}] | "
-            f"{f(r['random_policy_return'])} | {f(r['return_ratio_vs_peer'], 2)} | "
+            f"{f(r['random_policy_return'])} | {f(r['return_ratio_vs_peer'], 2)}"
+            f"{ci(r.get('return_ratio_ci95'))} | "
             f"{'yes' if r['within_peer_seed_spread'] else 'no'} | "
             f"{f(r['wall_clock_s_mean'], 0)} / {f(r['peer_wall_clock_s_mean'], 0)} | "
             f"{f(r.get('wallclock_ratio_vs_peer'), 2)} | {f(r.get('kl_sigma_over_eps'), 2)} |")
@@ -846,6 +856,8 @@ def main(argv: list[str] | None = None) -> int:
                "return_ratio_vs_peer": "(T - R) / (P - R); T, P final eval return means over "
                "seeds of taskrl and the peer, R uniform-random-action return on the same eval "
                "episodes; null when P <= R",
+               "return_ratio_ci95": "95 % percentile-bootstrap interval of the return ratio, "
+               "taskrl's and the peer's seeds resampled on their own (report.stats.ratio_ci)",
                "return_ratio_plain": "T / P, null when P <= 0",
                "within_peer_seed_spread": "min_seeds(P) <= T <= max_seeds(P)",
                "wallclock_ratio_vs_peer": "mean wall clock of taskrl's runs / of the peer's "

@@ -117,3 +117,24 @@ def margin_in_se(values: Sequence[float], baseline: Sequence[float]) -> tuple[fl
         return margin, None
     se = float(np.sqrt(v.var(ddof=1) / len(v) + b.var(ddof=1) / len(b)))
     return margin, (margin / se if se > 0 else None)
+
+
+def ratio_ci(values: Sequence[float], baseline: Sequence[float], offset: float = 0.0,
+             confidence: float = CONFIDENCE, n_resamples: int = IQM_RESAMPLES,
+             seed: int = 0) -> tuple[float, float, float]:
+    """``(ratio, low, high)``: ``(mean(values) − offset) / (mean(baseline) − offset)`` and its
+    percentile-bootstrap interval, the seeds of each side resampled on their own (two
+    independent samples). ``offset``: the random policy's return of the parity ratio."""
+    v, b = np.asarray(values, float), np.asarray(baseline, float)
+
+    def ratio(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+        return (np.mean(x, axis=axis) - offset) / (np.mean(y, axis=axis) - offset)
+
+    point = float(ratio(v, b))
+    if len(v) < 2 and len(b) < 2:
+        return point, point, point
+    res = _quiet_bootstrap((v, b), ratio, vectorized=True, paired=False, n_resamples=n_resamples,
+                           confidence_level=confidence, method="percentile",
+                           rng=np.random.default_rng(seed))
+    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return point, (low if np.isfinite(low) else point), (high if np.isfinite(high) else point)

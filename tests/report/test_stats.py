@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from taskrl.report.stats import iqm, iqm_ci, mean_band, mean_ci
+from taskrl.report.stats import iqm, iqm_ci, mean_band, mean_ci, ratio_ci
 
 
 def test_iqm_by_hand() -> None:
@@ -68,3 +68,13 @@ def test_mean_ci_narrows_with_more_seeds() -> None:
     m, lo, hi = mean_ci(np.tile([0.0, 1.0], 500))
     assert m == pytest.approx(0.5) and lo < m < hi
     assert 0.05 < (hi - lo) / (hi10 - lo10) < 0.2
+
+
+def test_ratio_ci_by_hand():
+    # mean of a resampled [1, 3] is 1, 2 or 3 (prob. 1/4, 1/2, 1/4); the baseline is always 2,
+    # so the resampled ratio is 0.5, 1 or 1.5 and the 95 % percentile interval is [0.5, 1.5]
+    assert ratio_ci([1.0, 3.0], [2.0, 2.0]) == pytest.approx((1.0, 0.5, 1.5))
+    # the offset shifts both means: (2 - 1) / (3 - 1)
+    point, low, high = ratio_ci([1.0, 3.0], [3.0, 3.0], offset=1.0)
+    assert point == pytest.approx(0.5) and low == pytest.approx(0.0) and high == pytest.approx(1.0)
+    assert ratio_ci([2.0], [4.0]) == (0.5, 0.5, 0.5)
