@@ -19,7 +19,7 @@ learner's diagnostics (``DIAGNOSTICS``: the policy std, KL_Σ / ε_Σ and KL_μ 
 10 %, α_Σ at the end).
 Writes ``benchmarks/results/<--name>.{json,md}``.
 
-    python benchmarks/vmpo_replay_ratio_gym.py --preset vmpo-hopper-rr4 --ratios 1,4,16 --seeds 5
+    python benchmarks/vmpo_replay_ratio_gym.py --preset vmpo-hopper --ratios 1,4,16 --seeds 5
 """
 
 from __future__ import annotations

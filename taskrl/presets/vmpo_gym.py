@@ -23,16 +23,15 @@ torso. Not in the thesis; each is its own option (``normalize_obs``, ``state_dep
 ``max_grad_norm``, ``separate_value_torso``). The discrete-action presets (categorical policy,
 one KL bound) keep the plain network, which learns CartPole faster here.
 
-``vmpo-hopper`` adds a schedule on top (``HIGH_RATIO``; ``benchmarks/results/vmpo_variants5.json``,
-5 seeds × 1M env steps: final 2503 ± 515 and 1324 mean over the run, against 1423 ± 198 and 981
-for the small-budget schedule, both bounds held): 16 learner steps per segment (replay ratio 16,
-Algorithm 2) on batches of 4 segments, GAE(λ 0.95) targets, π_old every 256 learner steps and
-ε_αμ 0.015. The bounds hold per π_old period, so refreshing π_old less often per env step keeps
-the std from collapsing at a high replay ratio (vmpo_variants3/4), and the wider ε_αμ gives the
-mean back the movement per env step that the rarer refresh takes away. Measured on Hopper only:
-``vmpo-hopper-rr4`` keeps the small-budget schedule (Fig 5.1's base in
-``benchmarks/results/vmpo_replay_ratio_hopper.json``, which ran as ``vmpo-hopper`` before this
-change), and HalfCheetah / InvertedPendulum keep it too.
+``vmpo-hopper-rr16`` adds a schedule on top (``HIGH_RATIO``): 16 learner steps per segment
+(replay ratio 16, Algorithm 2) on batches of 4 segments, GAE(λ 0.95) targets, π_old every 256
+learner steps and ε_αμ 0.015. The bounds hold per π_old period, so refreshing π_old less often
+per env step keeps the std from collapsing at a high replay ratio (vmpo_variants3/4), and the
+wider ε_αμ gives the mean back the movement per env step that the rarer refresh takes away. On
+seeds 0-4 it ended at 2503 ± 515 against 1423 ± 198 (vmpo_variants5); on 10 seeds the two are
+within the seed spread (1661 ± 382 and 1339 ± 233, vmpo_variants6_10seeds) and on the held-out
+seeds 5-9 the small-budget schedule is ahead, so ``vmpo-hopper`` keeps the small-budget schedule,
+which also takes a third of the wall clock.
 """
 
 from __future__ import annotations
@@ -67,12 +66,12 @@ _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
     "vmpo-invertedpendulum": (CONTINUOUS, "InvertedPendulum-v5", 100_000, 10_000,
                               ("small-budget schedule, normaliser / global std / clipping / "
                               "separate value torso")),
-    "vmpo-hopper": (HIGH_RATIO, "Hopper-v5", 1_000_000, 20_000,
-                    ("replay ratio 16 with π_old every 256 learner steps, GAE(0.95), ε_αμ "
-                     "0.015, normaliser / global std / clipping / separate value torso")),
-    "vmpo-hopper-rr4": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
-                        ("small-budget schedule (replay ratio 4), normaliser / global std / "
-                         "clipping / separate value torso")),
+    "vmpo-hopper": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
+                    ("small-budget schedule, normaliser / global std / clipping / separate "
+                    "value torso")),
+    "vmpo-hopper-rr16": (HIGH_RATIO, "Hopper-v5", 1_000_000, 20_000,
+                         ("replay ratio 16 with π_old every 256 learner steps, GAE(0.95), ε_αμ "
+                          "0.015, normaliser / global std / clipping / separate value torso")),
     "vmpo-halfcheetah": (CONTINUOUS, "HalfCheetah-v5", 1_000_000, 20_000,
                          ("small-budget schedule, normaliser / global std / clipping / separate "
                          "value torso")),
