@@ -31,7 +31,7 @@ wider ε_αμ gives the mean back the movement per env step that the rarer refre
 seeds 0-4 it ended at 2503 ± 515 against 1423 ± 198 (vmpo_variants5); on 10 seeds the two are
 within the seed spread (1661 ± 382 and 1339 ± 233, vmpo_variants6_10seeds) and on the held-out
 seeds 5-9 the small-budget schedule is ahead, so ``vmpo-hopper`` keeps the small-budget schedule,
-which also takes a third of the wall clock.
+which also takes half the wall clock (parity: 211 s against 424 s per 1M run).
 """
 
 from __future__ import annotations
