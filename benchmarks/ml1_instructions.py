@@ -85,13 +85,13 @@ def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
 def steady_seconds_per_million(run_dir: Path) -> float | None:
     """Seconds per million env steps between the run's last two checkpoints (their file
     times; the steps from their names), or None with fewer than two."""
-    from taskrl.checkpoint import list_checkpoints
+    from taskrl.checkpoint import checkpoint_env_steps, list_checkpoints
 
     ckpts = list_checkpoints(run_dir / "checkpoints")[-2:]
     if len(ckpts) < 2:
         return None
-    (a, b), (ta, tb) = ([int(c.stem.split("_")[1]) for c in ckpts],
-                        [c.stat().st_mtime for c in ckpts])
+    a, b = (checkpoint_env_steps(c) for c in ckpts)
+    ta, tb = (c.stat().st_mtime for c in ckpts)
     return (tb - ta) / (b - a) * 1e6 if b > a else None
 
 

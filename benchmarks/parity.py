@@ -533,7 +533,8 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
         keys = per_pair[pair.name]
         ours = [summary(a) for a, _ in keys]
         peer = [summary(b) for _, b in keys]
-        t = float(np.mean([r["final_eval_return"] for r in ours]))
+        of = np.array([r["final_eval_return"] for r in ours])
+        t = float(of.mean())
         pf = np.array([r["final_eval_return"] for r in peer])
         p = float(pf.mean())
         if pair.env not in randoms:
@@ -545,14 +546,13 @@ def summarise(pairs: list[Pair], runs: dict[str, RunSpec],
             else f"taskrl {pair.peer}", "env_steps": runs[keys[0][0]].steps,
             "seeds": [runs[a].seed for a, _ in keys],
             "final_eval_return_mean": t,
-            "final_eval_return_std": float(np.std([r["final_eval_return"] for r in ours])),
+            "final_eval_return_std": float(of.std()),
             "peer_final_eval_return_mean": p, "peer_final_eval_return_std": float(pf.std()),
             "peer_final_eval_return_min": float(pf.min()),
             "peer_final_eval_return_max": float(pf.max()),
             "random_policy_return": rnd,
             "return_ratio_vs_peer": (t - rnd) / (p - rnd) if p > rnd else None,
-            "return_ratio_ci95": (list(ratio_ci([r["final_eval_return"] for r in ours], pf,
-                                                offset=rnd)[1:]) if p > rnd else None),
+            "return_ratio_ci95": list(ratio_ci(of, pf, offset=rnd)[1:]) if p > rnd else None,
             "return_ratio_plain": t / p if p > 0 else None,
             "within_peer_seed_spread": bool(pf.min() <= t <= pf.max()),
             "at_least_peer_seed_min": bool(t >= pf.min()),

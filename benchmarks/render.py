@@ -112,8 +112,8 @@ def _numbers(values: list[Any], name: str) -> list[Any]:
     return values
 
 
-REDUCERS = {"mean": statistics.fmean, "std": statistics.pstdev, "min": min, "max": max, "sum": sum, "len": len,
-            "first": lambda xs: xs[0], "last": lambda xs: xs[-1]}
+REDUCERS = {"mean": statistics.fmean, "std": statistics.pstdev, "min": min, "max": max,
+            "sum": sum, "len": len, "first": lambda xs: xs[0], "last": lambda xs: xs[-1]}
 """Reducers over a flattened list of numbers (``std`` the population's, as numpy's default)."""
 
 

@@ -110,6 +110,14 @@ def checkpoint_path(directory: Path, env_steps: int) -> Path:
     return directory / f"ckpt_{env_steps:010d}.npz"
 
 
+def checkpoint_env_steps(path: Path) -> int:
+    """The env step a checkpoint was written at, from its name (``ckpt_<env_steps>.npz``)."""
+    match = _NAME.search(path.name)
+    if match is None:
+        raise ValueError(f"{path.name} is not a checkpoint name (ckpt_<10 digits>.npz)")
+    return int(match.group(1))
+
+
 def list_checkpoints(directory: Path) -> list[Path]:
     """Complete checkpoints in ``directory``, oldest first."""
     if not directory.is_dir():

@@ -39,6 +39,13 @@ def _quiet_bootstrap(*args: Any, **kwargs: Any) -> Any:
         return stats.bootstrap(*args, **kwargs)
 
 
+def _interval(point: float, res: Any) -> tuple[float, float, float]:
+    """``(point, low, high)`` from a percentile bootstrap's result, a non-finite bound (constant
+    data) replaced by the point itself."""
+    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return point, (low if np.isfinite(low) else point), (high if np.isfinite(high) else point)
+
+
 def mean_band(ys: np.ndarray, confidence: float = CONFIDENCE, n_resamples: int = BAND_RESAMPLES,
               seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over seeds and its percentile-bootstrap confidence band, pointwise.
@@ -103,8 +110,7 @@ def iqm_ci(scores: np.ndarray | Sequence[float], confidence: float = CONFIDENCE,
     res = _quiet_bootstrap(samples, _iqm_of_tasks, vectorized=True, paired=False,
                            n_resamples=n_resamples, confidence_level=confidence,
                            method="percentile", rng=np.random.default_rng(seed))
-    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return point, (low if np.isfinite(low) else point), (high if np.isfinite(high) else point)
+    return _interval(point, res)
 
 
 def margin_in_se(values: Sequence[float], baseline: Sequence[float]) -> tuple[float, float | None]:
@@ -136,5 +142,4 @@ def ratio_ci(values: Sequence[float], baseline: Sequence[float], offset: float =
     res = _quiet_bootstrap((v, b), ratio, vectorized=True, paired=False, n_resamples=n_resamples,
                            confidence_level=confidence, method="percentile",
                            rng=np.random.default_rng(seed))
-    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return point, (low if np.isfinite(low) else point), (high if np.isfinite(high) else point)
+    return _interval(point, res)
