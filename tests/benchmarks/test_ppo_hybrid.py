@@ -15,12 +15,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "investigations"))
 
 import ppo_hybrid
+from _fresh_process import in_fresh_process
 
 
 def test_hybrid_train_equals_sb3_train() -> None:
     # the untrained hopper falls every ~20 steps: episode starts all through the buffer, and a
     # time-limit bootstrap is SB3's own (already in the buffer's rewards), so not re-checked
-    res = ppo_hybrid.check_train("ppo-hopper", steps=512, epochs=3, seed=3)
+    res = in_fresh_process(ppo_hybrid.check_train, preset="ppo-hopper", steps=512, epochs=3,
+                           seed=3)
     for name, p in res.items():
         assert p["max_abs_change"] > 1e-5, name
         assert p["diff_over_change"] < 5e-3, (name, p)

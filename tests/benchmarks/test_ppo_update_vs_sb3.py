@@ -13,12 +13,13 @@ pytest.importorskip("stable_baselines3")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 import ppo_update_vs_sb3 as check
+from _fresh_process import in_fresh_process
 
 
 @pytest.mark.parametrize("preset", ["ppo-hopper", "ppo-halfcheetah"])
 def test_one_update_matches_sb3(preset: str) -> None:
     # HalfCheetah never terminates: 1100 steps hold one time-limit truncation to bootstrap
-    res = check.compare(preset, steps=1100, epochs=3, seed=1)
+    res = in_fresh_process(check.compare, preset=preset, steps=1100, epochs=3, seed=1)
     if preset == "ppo-halfcheetah":
         assert res["truncations"] == 1
     else:

@@ -15,10 +15,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "investigations"))
 
 import sac_update_vs_sb3 as check
+from _fresh_process import in_fresh_process
 
 
 def test_sac_update_follows_sb3() -> None:
-    res = check.compare(updates=10, logdet_eps=1e-6, seed=0)
+    res = in_fresh_process(check.compare, updates=10, logdet_eps=1e-6, seed=0)
     assert res["alpha_taskrl"] == pytest.approx(res["alpha_sb3"], rel=1e-5)
     assert res["alpha_taskrl"] < 1.0  # the temperature moved
     for net, bound in (("critic", 1e-2), ("target_critic", 1e-2), ("actor", 5e-2)):
