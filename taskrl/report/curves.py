@@ -10,6 +10,7 @@ averaged together; the seed never counts, nor a per-seed path such as
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field, replace
@@ -84,8 +85,26 @@ def variant_labels(curves: Sequence[RunCurve], base: Callable[[RunCurve], str],
     return out
 
 
+def _dirs_holding(top: Path, name: str) -> list[Path]:
+    """Directories under ``top`` holding a file ``name``, following symbolic links to
+    directories (``Path.rglob`` does not before Python 3.13); each real directory is visited
+    once, so a link cycle ends."""
+    seen: set[str] = set()
+    hits: list[Path] = []
+    for root, dirs, files in os.walk(top, followlinks=True):
+        real = os.path.realpath(root)
+        if real in seen:
+            dirs[:] = []
+            continue
+        seen.add(real)
+        if name in files:
+            hits.append(Path(root))
+    return hits
+
+
 def find_run_dirs(paths: list[Path]) -> list[Path]:
-    """Every run directory (holding ``config.yaml`` and ``metrics.jsonl``) under ``paths``."""
+    """Every run directory (holding ``config.yaml`` and ``metrics.jsonl``) under ``paths``,
+    through symbolic links too (a sweep root that links in runs made elsewhere)."""
     found: list[Path] = []
     for p in map(Path, paths):
         if not p.exists():
@@ -93,7 +112,7 @@ def find_run_dirs(paths: list[Path]) -> list[Path]:
         if (p / "config.yaml").exists():
             found.append(p)
         else:
-            found.extend(sorted(c.parent for c in p.rglob("config.yaml")))
+            found.extend(sorted(_dirs_holding(p, "config.yaml")))
     runs = [d for d in dict.fromkeys(found) if (d / "metrics.jsonl").exists()]
     if not runs:
         raise TaskRLError(f"no run directories with metrics.jsonl under {', '.join(map(str, paths))}")

@@ -159,3 +159,13 @@ def test_report_never_replaces_an_earlier_one_without_force(tmp_path: Path) -> N
     with pytest.raises(Exception, match="already exists.*--force"):
         write_report([tmp_path / "runs"], tmp_path / "out")
     write_report([tmp_path / "runs"], tmp_path / "out", force=True)
+
+
+def test_runs_behind_a_symbolic_link_are_found(tmp_path: Path) -> None:
+    # a results root that links in runs made elsewhere, and a link cycle that must not loop
+    _fake_run(tmp_path / "elsewhere" / "air0", "air", 0, [0.0, 1.0])
+    root = tmp_path / "root"
+    root.mkdir()
+    (root / "linked").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    (root / "loop").symlink_to(root, target_is_directory=True)
+    assert find_run_dirs([root]) == [root / "linked" / "air0"]
