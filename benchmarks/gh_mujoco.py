@@ -9,7 +9,8 @@ env steps, evaluated every ``--steps / 10``. Every setting that differs from the
 ``overrides()`` and in the JSON: the budget, the schedule, ``replay_size`` (what the budget
 stores, original + one relabeled copy, so nothing is evicted) and ``own_candidate``
 (``--own-candidate``; default false, the thesis' K fresh candidates; true: the original code's
-layout, the trajectory's own task among them). Writes ``benchmarks/results/<--name>.{json,md}``
+layout, the trajectory's own task among them), and any ``--set KEY=VALUE`` (repeatable, last, so
+it wins). Writes ``benchmarks/results/<--name>.{json,md}``
 and learning-curve PNGs under ``benchmarks/results/<--name>/``.
 
 JSON, per family and strategy: ``final_returns`` (each seed's last evaluation),
@@ -70,14 +71,17 @@ QUICK = ["total_steps=1200", "steps_per_loop=200", "warmup_steps=400", "eval_eve
 """Smoke test: episodes of 200 steps (the env option ``horizon``), tiny nets and caches."""
 
 
-def overrides(env: str, steps: int, own_candidate: bool, quick: bool) -> list[str]:
-    """Every setting of a run besides its preset (module docstring)."""
+def overrides(env: str, steps: int, own_candidate: bool, quick: bool,
+              extra: list[str] = ()) -> list[str]:
+    """Every setting of a run besides its preset (module docstring); ``extra`` (``--set``)
+    last, so it wins."""
     own = f"own_candidate={str(own_candidate).lower()}"
     if quick:
-        return [f"env={env}:horizon=200", *QUICK, own]
+        return [f"env={env}:horizon=200", *QUICK, own, *extra]
     every = max(1000, steps // 10)
     return [f"total_steps={steps}", f"eval_every={every}",
-            f"checkpoint_every={max(every, steps // 3)}", f"replay_size={2 * steps}", own]
+            f"checkpoint_every={max(every, steps // 3)}", f"replay_size={2 * steps}", own,
+            *extra]
 
 
 def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float | None:
@@ -209,6 +213,9 @@ def main(argv: list[str] | None = None) -> None:
                          f"her only on {', '.join(HER_FAMILIES)})"))
     p.add_argument("--own-candidate", choices=("true", "false"), default="false",
                    help="the trajectory's own task among the K candidates (the original code)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="one more config override for every run (repeatable; in the JSON's "
+                        "overrides), e.g. --set updates_per_loop=1000")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--root", default=None, help="run dirs (default runs/bench-<--name>)")
     p.add_argument("--name", default=None, help="results name (default gh_mujoco_<steps>)")
@@ -232,8 +239,11 @@ def main(argv: list[str] | None = None) -> None:
     rec = Recorder(name, out_dir, argv)
     seeds = 1 if args.quick else args.seeds
     root = Path(args.root or f"runs/bench-{name}")
-    settings = {env: overrides(env, args.steps, args.own_candidate == "true", args.quick)
-                for env in families}
+    bad_set = [kv for kv in args.set if "=" not in kv]
+    if bad_set:
+        raise SystemExit(f"gh_mujoco: --set takes KEY=VALUE (got {bad_set})")
+    settings = {env: overrides(env, args.steps, args.own_candidate == "true", args.quick,
+                               args.set) for env in families}
     t0 = time.time()
     run_all(root, families, strategies, seeds, args.jobs, settings)
     res = summarise(root, families, strategies, seeds, time.time() - t0, args.quick, settings)

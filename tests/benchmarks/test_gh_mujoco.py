@@ -24,6 +24,17 @@ def test_the_overrides_write_every_setting_that_differs_from_the_preset():
     assert gh_mujoco.overrides("AntDirection", 150_000, True, quick=False) == [
         "total_steps=150000", "eval_every=15000", "checkpoint_every=50000",
         "replay_size=300000", "own_candidate=true"]
+    # --set comes last, so it wins over the script's own settings
+    assert gh_mujoco.overrides("AntDirection", 150_000, False, quick=False,
+                               extra=["updates_per_loop=1000", "eval_every=5000"])[-2:] == [
+        "updates_per_loop=1000", "eval_every=5000"]
+
+
+def test_a_set_without_an_equals_sign_is_a_one_line_error(tmp_path: Path):
+    with pytest.raises(SystemExit, match="--set takes KEY=VALUE"):
+        gh_mujoco.main(["--set", "updates_per_loop", "--root", str(tmp_path), "--out-dir",
+                        str(tmp_path)])
+    assert not list(tmp_path.iterdir())
 
 
 def test_margin_in_standard_errors_by_hand():
