@@ -16,13 +16,17 @@ and learning-curve PNGs under ``benchmarks/results/<--name>/``.
 JSON, per family and strategy: ``final_returns`` (each seed's last evaluation),
 ``final_eval_return_mean`` / ``_std``, ``margin_vs_none`` and ``margin_vs_none_in_se`` (in
 standard errors of the difference of the finals; the issue's goal is ≥ +2),
+``mean_over_run_returns`` (each seed's mean eval return over its evaluations after the untrained
+one: how fast it learned), their mean and ``mean_over_run_margin_vs_none_in_se``,
 ``steps_to_reach_none_final`` (first eval step at which the strategy's mean curve reaches
 None's final mean return) and ``steps_fraction_to_none_final`` (that ÷ None's budget; the
 thesis reports as few as 0.2; None if never reached), the mean curve,
 ``relabel_fraction_of_train_time``, and for AntDirection ``final_direction_velocity``: the
 torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
 (``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
-policies that only stand and collect the alive bonus.
+policies that only stand and collect the alive bonus. Run again on finished runs, the script only
+summarises them anew: the wall-clock is the earlier invocation's, which
+``summary_of_runs_made_by`` names (command, date, commit).
 
 Budget (measured CPU time, all threads, per 1000 env steps at the preset settings: HalfCheetah
 ≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR; one evaluation, 25 × 1000 steps,
@@ -55,7 +59,7 @@ from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
-from _results import Recorder, md_table
+from _results import Recorder, md_table, previous_results
 from _runs import resume_command, run_queue, train_command
 
 STRATEGIES = ("none", "random", "her", "advantage", "air")
@@ -90,6 +94,13 @@ def steps_to_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> float 
     return float(steps[hit[0]]) if hit.size else None
 
 
+def mean_over_run(returns: np.ndarray) -> float:
+    """A run's mean eval return over its evaluations after the untrained one (the area under
+    its learning curve per evaluation: "learns faster" in one number, less noisy than the
+    final evaluation alone)."""
+    return float(np.mean(returns[1:])) if len(returns) > 1 else float(returns[0])
+
+
 def _finished(run_dir: Path) -> bool:
     """The run's log reached its budget (``total_steps`` in its config)."""
     import yaml
@@ -100,7 +111,8 @@ def _finished(run_dir: Path) -> bool:
 
 
 def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, jobs: int,
-            settings: dict[str, list[str]]) -> None:
+            settings: dict[str, list[str]]) -> int:
+    """Train (or resume) every run not finished under ``root``; the number of trials run."""
     trials = []
     for env in families:
         prefix = FAMILIES[env]
@@ -114,6 +126,7 @@ def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, 
                     # from its newest checkpoint (from scratch if it has none); never redone
                     trials.append(resume_command(run_dir))
     run_queue(trials, jobs)
+    return len(trials)
 
 
 def relabel_fraction(run_dirs: list[Path]) -> float | None:
@@ -155,11 +168,16 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
             finals = np.array([c.returns[-1] for c in group])
             reach = steps_to_reach(steps, mean, none_final)
             margin, margin_se = margin_in_se(finals, none_finals)
+            over_run = [mean_over_run(c.returns) for c in group]
             row = {
                 "final_returns": finals.tolist(), "seeds": [c.seed for c in group],
                 "final_eval_return_mean": float(finals.mean()),
                 "final_eval_return_std": float(finals.std()),
                 "margin_vs_none": margin, "margin_vs_none_in_se": margin_se,
+                "mean_over_run_returns": over_run,
+                "mean_over_run_mean": float(np.mean(over_run)),
+                "mean_over_run_margin_vs_none_in_se": margin_in_se(
+                    over_run, [mean_over_run(c.returns) for c in by["none"]])[1],
                 "final_env_steps": int(steps[-1]),
                 "steps_to_reach_none_final": reach,
                 "steps_fraction_to_none_final": None if reach is None else reach / none_budget,
@@ -186,7 +204,12 @@ def markdown(res: dict) -> str:
             final = f"{r['final_eval_return_mean']:.1f} ± {r['final_eval_return_std']:.1f}"
             margin = r.get("margin_vs_none_in_se")
             velocity = r.get("final_direction_velocity_mean")
+            over = r.get("mean_over_run_margin_vs_none_in_se")
+            over_run = ("—" if "mean_over_run_mean" not in r else
+                        f"{r['mean_over_run_mean']:.1f}" + ("" if over is None or s == "none"
+                                                           else f" ({over:+.1f})"))
             rows.append((env, s, final, "—" if margin is None or s == "none" else f"{margin:+.1f}",
+                         over_run,
                          "—" if r["steps_to_reach_none_final"] is None
                          else int(r["steps_to_reach_none_final"]),
                          "never" if frac is None else f"{frac:.2f}",
@@ -196,6 +219,7 @@ def markdown(res: dict) -> str:
              f"; wall-clock {res['wall_clock_s'] / 60:.1f} min. Final = each run's last "
              "evaluation (deterministic policy, 25 fixed tasks), mean ± std over seeds.")
     table = md_table(("env", "strategy", "final eval return", "vs None (s.e.)",
+                      "mean over the run (vs None, s.e.)",
                       "env steps to reach None's final", "steps_fraction_to_none_final",
                       "velocity along the commanded direction", "relabel share of train time"),
                      rows)
@@ -245,8 +269,13 @@ def main(argv: list[str] | None = None) -> None:
     settings = {env: overrides(env, args.steps, args.own_candidate == "true", args.quick,
                                args.set) for env in families}
     t0 = time.time()
-    run_all(root, families, strategies, seeds, args.jobs, settings)
+    trained = run_all(root, families, strategies, seeds, args.jobs, settings)
     res = summarise(root, families, strategies, seeds, time.time() - t0, args.quick, settings)
+    previous = previous_results(name, out_dir)
+    if not trained and previous:  # a new summary of runs an earlier invocation made
+        res["wall_clock_s"] = previous["wall_clock_s"]
+        res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
+            k: previous["meta"].get(k) for k in ("command", "date", "git_commit")}
     rec.write(res, markdown(res))
     write_report([root], out_dir / name)
     print(markdown(res))

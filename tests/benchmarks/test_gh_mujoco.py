@@ -57,3 +57,54 @@ def test_her_outside_the_goal_families_is_a_one_line_error(tmp_path: Path):
         gh_mujoco.main(["--families", "Fetch,AntDirection", "--strategies", "none,her",
                         "--root", str(tmp_path), "--out-dir", str(tmp_path)])
     assert not list(tmp_path.iterdir())
+
+
+def _fake_run(d: Path, strategy: str, seed: int, returns: list[float]) -> None:
+    import json
+
+    import yaml
+    d.mkdir(parents=True)
+    (d / "config.yaml").write_text(yaml.safe_dump(
+        {"env": "HalfCheetahMultiObjective", "relabeler": strategy, "seed": seed,
+         "total_steps": 100 * (len(returns) - 1)}))
+    (d / "metrics.jsonl").write_text("".join(
+        json.dumps({"env_steps": 100 * i, "eval_return": r}) + "\n"
+        for i, r in enumerate(returns)))
+
+
+def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
+    env = tmp_path / "HalfCheetahMultiObjective"
+    for seed, curve in enumerate(([0.0, 1.0, 3.0], [0.0, 3.0, 5.0])):  # over the run: 2, 4
+        _fake_run(env / "none" / f"seed{seed}", "none", seed, curve)
+    for seed, curve in enumerate(([0.0, 4.0, 4.0], [0.0, 6.0, 6.0])):  # over the run: 4, 6
+        _fake_run(env / "air" / f"seed{seed}", "air", seed, curve)
+    res = gh_mujoco.summarise(tmp_path, ["HalfCheetahMultiObjective"], ["none", "air"], 2,
+                              wall_s=1.0, quick=False, settings={})
+    air = res["envs"]["HalfCheetahMultiObjective"]["air"]
+    assert air["mean_over_run_returns"] == [4.0, 6.0] and air["mean_over_run_mean"] == 5.0
+    # means 5 and 3, sample variances 2 and 2 over 2 seeds each: se √2, margin 2/√2
+    assert air["mean_over_run_margin_vs_none_in_se"] == pytest.approx(2.0 / 2.0**0.5)
+    # the finals: 5 against 4, the same standard error
+    assert air["final_returns"] == [4.0, 6.0]
+    assert air["margin_vs_none_in_se"] == pytest.approx(1.0 / 2.0**0.5)
+    assert "| air | 5.0 ± 1.0 | +0.7 | 5.0 (+1.4) |" in gh_mujoco.markdown(res)
+
+
+def test_finished_runs_are_summarised_anew_with_the_earlier_wall_clock(tmp_path: Path):
+    import json
+    root, out = tmp_path / "runs", tmp_path / "results"
+    for s in ("none", "air"):
+        for seed in (0, 1):
+            _fake_run(root / "HalfCheetahMultiObjective" / s / f"seed{seed}", s, seed,
+                      [0.0, 1.0 + seed, 2.0 + seed])
+    out.mkdir()
+    (out / "x.json").write_text(json.dumps({"wall_clock_s": 123.0, "meta": {
+        "command": "python benchmarks/gh_mujoco.py --name x", "date": "d", "git_commit": "c"}}))
+    gh_mujoco.main(["--families", "HalfCheetahMultiObjective", "--strategies", "none,air",
+                    "--seeds", "2", "--steps", "200", "--root", str(root), "--out-dir", str(out),
+                    "--name", "x"])
+    res = json.loads((out / "x.json").read_text())
+    assert res["wall_clock_s"] == 123.0  # nothing trained: the earlier invocation's
+    assert res["summary_of_runs_made_by"] == {
+        "command": "python benchmarks/gh_mujoco.py --name x", "date": "d", "git_commit": "c"}
+    assert res["envs"]["HalfCheetahMultiObjective"]["air"]["mean_over_run_returns"] == [1.5, 2.5]
