@@ -277,7 +277,7 @@ def main(argv: list[str] | None = None) -> None:
         res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
             k: previous["meta"].get(k) for k in ("command", "date", "git_commit")}
     rec.write(res, markdown(res))
-    write_report([root], out_dir / name)
+    write_report([root], out_dir / name, force=True)  # this script's own outputs, like its JSON
     print(markdown(res))
 
 
