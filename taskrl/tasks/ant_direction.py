@@ -9,7 +9,9 @@ the 25 evaluation tasks are evenly spaced angles θ_k = −π + 2πk/25 (docs/or
     r(s, a, s' | θ) = ‖v_xy‖ · 1[cos∠(v_xy, (cos θ, sin θ)) > cos 15°]
                       − 0.5 ‖a‖² − 0.5e-3 Σ clip(cfrc_ext, −1, 1)² + 1
 
-with ``v_xy = qvel[0:2]`` of ``next_obs`` (the torso's linear velocity; the original took the
+(the last three weights are the family's options ``ctrl_cost``, ``contact_cost`` and
+``alive_bonus``; all zero gives the thesis' formula, the direction term alone), with
+``v_xy = qvel[0:2]`` of ``next_obs`` (the torso's linear velocity; the original took the
 finite difference of the torso position, which is not in the observation) and the contact
 forces of ``next_obs``. The episode terminates when the torso height qpos[2] leaves [0.2, 1]
 (or the state is non-finite), as Ant-v5 does.
@@ -27,9 +29,11 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
+from taskrl.errors import TaskRLError
 from taskrl.tasks.base import Array
 from taskrl.tasks.halfcheetah_mo import MujocoTaskFamily
 
@@ -39,7 +43,11 @@ _COS_15 = math.cos(math.radians(15.0))
 class AntDirection(MujocoTaskFamily):
     """Ant-v5 running in direction θ (see the module docstring for the reward).
 
-    Options (``AntDirection:horizon=200``): ``horizon`` (time limit, default 1000).
+    Options (``AntDirection:horizon=200,alive_bonus=0``): ``horizon`` (time limit, default 1000)
+    and the weights of the z-independent terms, each a number ≥ 0: ``alive_bonus`` (default 1),
+    ``ctrl_cost`` (0.5) and ``contact_cost`` (0.5e-3), the original code's. Thesis 001 §3.6
+    writes the reward as the direction term alone; ``alive_bonus=0,ctrl_cost=0,contact_cost=0``
+    is that formula (termination on falling stays).
     """
 
     task_dim = 1
@@ -49,11 +57,26 @@ class AntDirection(MujocoTaskFamily):
     HEALTHY_Z = (0.2, 1.0)
     VEL = slice(13, 15)  # qvel[0:2] in the observation
     CONTACT = slice(27, None)  # clipped contact forces in the observation
+    OPTIONS = ("horizon", "alive_bonus", "ctrl_cost", "contact_cost")
 
-    def __init__(self, horizon: int = 1000) -> None:
+    def __init__(self, horizon: int = 1000, alive_bonus: float = ALIVE_BONUS,
+                 ctrl_cost: float = CTRL_COST, contact_cost: float = CONTACT_COST) -> None:
         from gymnasium.envs.mujoco.ant_v5 import AntEnv
 
+        for name, value in (("alive_bonus", alive_bonus), ("ctrl_cost", ctrl_cost),
+                            ("contact_cost", contact_cost)):
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not math.isfinite(value) or value < 0:
+                raise TaskRLError(f"AntDirection option {name}={value!r} must be a number >= 0; "
+                                  f"AntDirection options: {', '.join(self.OPTIONS)}")
+        self.alive_bonus = float(alive_bonus)
+        self.ctrl_cost = float(ctrl_cost)
+        self.contact_cost = float(contact_cost)
         super().__init__(AntEnv(), horizon)
+
+    def reward_identity(self) -> tuple[Any, ...]:
+        """The reward depends on the class and the three weights (the relabelers' cache keys)."""
+        return (type(self), self.alive_bonus, self.ctrl_cost, self.contact_cost)
 
     def sample_tasks(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(-math.pi, math.pi, size=(n, 1)).astype(np.float32)
@@ -63,15 +86,16 @@ class AntDirection(MujocoTaskFamily):
         k = np.arange(self.n_eval_tasks)
         return (-math.pi + 2 * math.pi * k / self.n_eval_tasks).astype(np.float32)[:, None]
 
-    @staticmethod
-    def reward_inputs(obs: Array, action: Array, next_obs: Array, xp: ModuleType = np) -> Array:
+    def reward_inputs(self, obs: Array, action: Array, next_obs: Array,
+                      xp: ModuleType = np) -> Array:
         """``[v_x, v_y, rest]`` of each step, ``(..., 3)``: the torso velocity of ``next_obs`` and
-        the z-independent part ``1 − 0.5‖a‖² − 0.5e-3 Σ clip(contact, −1, 1)²``."""
+        the z-independent part ``alive_bonus − ctrl_cost ‖a‖² − contact_cost Σ clip(contact,
+        −1, 1)²`` (by default 1, 0.5 and 0.5e-3)."""
         v = next_obs[..., AntDirection.VEL]
         contact = xp.clip(next_obs[..., AntDirection.CONTACT], -1.0, 1.0)
-        rest = (AntDirection.ALIVE_BONUS
-                - AntDirection.CTRL_COST * xp.sum(action * action, axis=-1)
-                - AntDirection.CONTACT_COST * xp.sum(contact * contact, axis=-1))
+        rest = (self.alive_bonus
+                - self.ctrl_cost * xp.sum(action * action, axis=-1)
+                - self.contact_cost * xp.sum(contact * contact, axis=-1))
         vx, vy, rest = xp.broadcast_arrays(v[..., 0], v[..., 1], rest)
         return xp.stack([vx, vy, rest], axis=-1)
 
@@ -85,10 +109,9 @@ class AntDirection(MujocoTaskFamily):
         # cos∠(v, u) > cos 15°  ⇔  v·u > cos 15° ‖v‖ (false for v = 0)
         return xp.where(along > _COS_15 * speed, speed, 0.0) + rest
 
-    @staticmethod
-    def reward(obs: Array, action: Array, next_obs: Array, z: Array, xp: ModuleType = np) -> Array:
-        return AntDirection.reward_from_inputs(
-            AntDirection.reward_inputs(obs, action, next_obs, xp), z, xp)
+    def reward(self, obs: Array, action: Array, next_obs: Array, z: Array,
+               xp: ModuleType = np) -> Array:
+        return AntDirection.reward_from_inputs(self.reward_inputs(obs, action, next_obs, xp), z, xp)
 
     @staticmethod
     def step_metrics(obs: Array, action: Array, next_obs: Array, z: Array,

@@ -57,7 +57,7 @@ def rollouts() -> dict[str, dict[str, np.ndarray]]:
 @pytest.mark.parametrize("name", FAMILIES)
 def test_batched_reward_equals_stepped_reward(rollouts, name: str) -> None:
     ro = rollouts[name]
-    fam = type(make_family(name))
+    fam = make_family(name)
     T = len(ro["rewards"])
     z = np.broadcast_to(ro["z"], (T, len(ro["z"])))
     np.testing.assert_allclose(fam.reward(ro["obs"], ro["actions"], ro["next_obs"], z),
@@ -75,7 +75,7 @@ def test_reward_under_another_task_equals_stepping_that_task(rollouts, name: str
     z2 = ro["next_obs"][5, :3] if name == "FetchReachGoal" else env.eval_tasks()[1]
     env.reset(seed=1, options={"task": z2})
     stepped = [env.step(a)[1] for a in ro["actions"]]
-    batched = type(env).reward(ro["obs"], ro["actions"], ro["next_obs"], z2[None])
+    batched = env.reward(ro["obs"], ro["actions"], ro["next_obs"], z2[None])
     np.testing.assert_allclose(batched, stepped, rtol=1e-5, atol=1e-6)
     assert not np.allclose(stepped, ro["rewards"])  # the task changes the reward
 
@@ -85,19 +85,19 @@ def test_reward_broadcasts_over_tasks_and_trajectories(rollouts, name: str) -> N
     ro = rollouts[name]
     env = make_family(SHORT[name])
     tasks = env.sample_tasks(np.random.default_rng(3), 5)
-    r = type(env).reward(ro["obs"][None, None], ro["actions"][None, None],
-                         ro["next_obs"][None, None], tasks[:, None, None, :])
+    r = env.reward(ro["obs"][None, None], ro["actions"][None, None],
+                   ro["next_obs"][None, None], tasks[:, None, None, :])
     assert r.shape == (5, 1, len(ro["rewards"]))
     for k in range(5):
-        np.testing.assert_allclose(r[k, 0], type(env).reward(ro["obs"], ro["actions"],
-                                                             ro["next_obs"], tasks[k]))
+        np.testing.assert_allclose(r[k, 0], env.reward(ro["obs"], ro["actions"],
+                                                       ro["next_obs"], tasks[k]))
 
 
 @pytest.mark.parametrize("name", FAMILIES)
 @pytest.mark.parametrize("xp", [np, jnp], ids=["numpy", "jax"])
 def test_compact_reward_inputs_give_the_reward(rollouts, name: str, xp) -> None:
     ro = rollouts[name]
-    fam = type(make_family(name))
+    fam = make_family(name)
     tasks = xp.asarray(make_family(name).sample_tasks(np.random.default_rng(4), 6))
     obs, act, nxt = (xp.asarray(ro[k])[None] for k in ("obs", "actions", "next_obs"))
     inputs = fam.reward_inputs(obs, act, nxt, xp)
@@ -132,12 +132,30 @@ def test_ant_reward_pays_speed_only_within_15_degrees() -> None:
     for i, deg in enumerate(speed_dir):
         obs[i, 13:15] = 2.0 * np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
     a = np.zeros((4, 8), np.float32)
-    r = AntDirection.reward(obs, a, obs, np.zeros((4, 1), np.float32))
+    ant = AntDirection()
+    r = ant.reward(obs, a, obs, np.zeros((4, 1), np.float32))
     np.testing.assert_allclose(r, [3.0, 3.0, 1.0, 1.0], rtol=1e-6)  # 2 m/s + alive bonus 1
     a[:] = 1.0
     obs[:, 27:] = 5.0  # contact forces are clipped to 1: cost 0.5e-3 * 78
-    r2 = AntDirection.reward(obs, a, obs, np.zeros((4, 1), np.float32))
+    r2 = ant.reward(obs, a, obs, np.zeros((4, 1), np.float32))
     np.testing.assert_allclose(r - r2, 0.5 * 8 + 0.5e-3 * 78, rtol=1e-5)
+    # the thesis' formula: the direction term alone, whatever the action and the contacts
+    thesis = make_family("AntDirection:alive_bonus=0,ctrl_cost=0,contact_cost=0")
+    np.testing.assert_allclose(thesis.reward(obs, a, obs, np.zeros((4, 1), np.float32)),
+                               [2.0, 2.0, 0.0, 0.0], rtol=1e-6)
+    half = make_family("AntDirection:alive_bonus=0.5,ctrl_cost=0.25")
+    np.testing.assert_allclose(half.reward(obs, a, obs, np.zeros((4, 1), np.float32)),
+                               np.array([2.0, 2.0, 0.0, 0.0]) + 0.5 - 0.25 * 8 - 0.5e-3 * 78,
+                               rtol=1e-5)
+    # the relabelers' caches are keyed by the reward: different weights, different keys
+    assert len({ant.reward_identity(), thesis.reward_identity(), half.reward_identity()}) == 3
+
+
+@pytest.mark.parametrize("option", ["alive_bonus=-1", "ctrl_cost=nan", "contact_cost=-0.1"])
+def test_an_ant_reward_weight_below_zero_is_a_one_line_error(option: str) -> None:
+    with pytest.raises(TaskRLError, match=f"AntDirection option {option.split('=')[0]}=.* must be "
+                                          "a number >= 0; AntDirection options: horizon"):
+        make_family(f"AntDirection:{option}")
 
 
 def test_ant_terminates_outside_the_height_range_and_truncates_at_the_horizon() -> None:
