@@ -24,7 +24,8 @@ thesis reports as few as 0.2; None if never reached), the mean curve,
 ``relabel_fraction_of_train_time``, and for AntDirection ``final_direction_velocity``: the
 torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
 (``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
-policies that only stand and collect the alive bonus. Run again on finished runs, the script only
+policies that only stand and collect the alive bonus, with ``direction_velocity_by_eval`` (each
+seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's largest). Run again on finished runs, the script only
 summarises them anew: the wall-clock is the earlier invocation's, which
 ``summary_of_runs_made_by`` names (command, date, commit).
 
@@ -141,6 +142,11 @@ def relabel_fraction(run_dirs: list[Path]) -> float | None:
     return relabel / total if total > 0 else None
 
 
+def metric_curve(run_dir: Path, key: str) -> list[float]:
+    """A run's ``key`` at every evaluation that logged it, in order (``metrics.jsonl``)."""
+    return [float(r[key]) for r in read_metrics(run_dir) if key in r]
+
+
 def final_metric(run_dirs: list[Path], key: str) -> list[float]:
     """Each run's ``key`` at its last evaluation that logged it (``metrics.jsonl``)."""
     out = []
@@ -190,6 +196,9 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
             if velocity:
                 row["final_direction_velocity"] = velocity
                 row["final_direction_velocity_mean"] = float(np.mean(velocity))
+                by_eval = [metric_curve(c.run_dir, "eval/direction_velocity") for c in group]
+                row["direction_velocity_by_eval"] = by_eval
+                row["peak_direction_velocity"] = [max(v) for v in by_eval]
             env_out[s] = row
         out["envs"][env] = env_out
     return out

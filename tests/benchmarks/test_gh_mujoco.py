@@ -59,7 +59,8 @@ def test_her_outside_the_goal_families_is_a_one_line_error(tmp_path: Path):
     assert not list(tmp_path.iterdir())
 
 
-def _fake_run(d: Path, strategy: str, seed: int, returns: list[float]) -> None:
+def _fake_run(d: Path, strategy: str, seed: int, returns: list[float],
+              velocity: list[float] | None = None) -> None:
     import json
 
     import yaml
@@ -67,9 +68,10 @@ def _fake_run(d: Path, strategy: str, seed: int, returns: list[float]) -> None:
     (d / "config.yaml").write_text(yaml.safe_dump(
         {"env": "HalfCheetahMultiObjective", "relabeler": strategy, "seed": seed,
          "total_steps": 100 * (len(returns) - 1)}))
-    (d / "metrics.jsonl").write_text("".join(
-        json.dumps({"env_steps": 100 * i, "eval_return": r}) + "\n"
-        for i, r in enumerate(returns)))
+    rows = [{"env_steps": 100 * i, "eval_return": r} for i, r in enumerate(returns)]
+    for row, v in zip(rows, velocity or [], strict=False):
+        row["eval/direction_velocity"] = v
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
 def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
@@ -77,11 +79,15 @@ def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
     for seed, curve in enumerate(([0.0, 1.0, 3.0], [0.0, 3.0, 5.0])):  # over the run: 2, 4
         _fake_run(env / "none" / f"seed{seed}", "none", seed, curve)
     for seed, curve in enumerate(([0.0, 4.0, 4.0], [0.0, 6.0, 6.0])):  # over the run: 4, 6
-        _fake_run(env / "air" / f"seed{seed}", "air", seed, curve)
+        _fake_run(env / "air" / f"seed{seed}", "air", seed, curve,
+                  velocity=[0.0, 0.5 + seed, 0.1])
     res = gh_mujoco.summarise(tmp_path, ["HalfCheetahMultiObjective"], ["none", "air"], 2,
                               wall_s=1.0, quick=False, settings={})
     air = res["envs"]["HalfCheetahMultiObjective"]["air"]
     assert air["mean_over_run_returns"] == [4.0, 6.0] and air["mean_over_run_mean"] == 5.0
+    assert air["direction_velocity_by_eval"] == [[0.0, 0.5, 0.1], [0.0, 1.5, 0.1]]
+    assert air["peak_direction_velocity"] == [0.5, 1.5]
+    assert air["final_direction_velocity"] == [0.1, 0.1]
     # means 5 and 3, sample variances 2 and 2 over 2 seeds each: se √2, margin 2/√2
     assert air["mean_over_run_margin_vs_none_in_se"] == pytest.approx(2.0 / 2.0**0.5)
     # the finals: 5 against 4, the same standard error
