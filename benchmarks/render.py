@@ -159,14 +159,26 @@ def format_value(value: Any, spec: str | None) -> str:
     return MINUS + text[1:] if isinstance(value, (int, float)) and text.startswith("-") else text
 
 
+def _took(wall: Any) -> str:
+    if not isinstance(wall, (int, float)):
+        return ""
+    return f", {wall / 60:.0f} min" if wall >= 60 else f", {wall:.0f} s"
+
+
 def meta_line(data: dict[str, Any]) -> str:
+    """The command, date, commit and wall clock of a results file; for a new summary of runs an
+    earlier invocation made (``summary_of_runs_made_by``), that invocation's, its wall clock
+    (the file's ``wall_clock_s``), and when the summary was redone."""
     meta = data.get("meta", {})
     commit = (meta.get("git_commit") or "")[:7] or "—"
-    wall = meta.get("wall_clock_s")
-    took = f", {wall / 60:.0f} min" if isinstance(wall, (int, float)) and wall >= 60 else (
-        f", {wall:.0f} s" if isinstance(wall, (int, float)) else "")
+    made = data.get("summary_of_runs_made_by")
+    if made:
+        made_commit = (made.get("git_commit") or "")[:7] or "—"
+        return (f"_`{made.get('command', '?')}` — {str(made.get('date', '?'))[:10]}, commit "
+                f"{made_commit}{_took(data.get('wall_clock_s'))}; summarised anew "
+                f"{str(meta.get('date', '?'))[:10]}, commit {commit}_")
     return (f"_`{meta.get('command', '?')}` — {str(meta.get('date', '?'))[:10]}, commit "
-            f"{commit}{took}_")
+            f"{commit}{_took(meta.get('wall_clock_s'))}_")
 
 
 def table_body(name: str) -> str:

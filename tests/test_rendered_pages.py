@@ -74,3 +74,14 @@ def test_wildcards_slices_and_reducers(tmp_path, monkeypatch):
                      ("runs.*.ckpt|mean", "reducer 'mean' on a list holding dict")]:
         with pytest.raises(render.RenderError, match=why):
             field(bad)
+
+
+def test_a_new_summary_of_earlier_runs_names_the_invocation_that_made_them():
+    data = {"wall_clock_s": 1500.0,
+            "summary_of_runs_made_by": {"command": "python benchmarks/g.py --name g",
+                                        "date": "2026-12-20T10:00:00", "git_commit": "1234567abc"},
+            "meta": {"command": "python benchmarks/g.py --name g", "date": "2026-12-24T11:00:00",
+                     "git_commit": "89abcdef00", "wall_clock_s": 2.0}}
+    assert render.meta_line(data) == (
+        "_`python benchmarks/g.py --name g` — 2026-12-20, commit 1234567, 25 min; summarised "
+        "anew 2026-12-24, commit 89abcde_")
