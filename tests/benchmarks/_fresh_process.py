@@ -3,11 +3,15 @@
 A pytest-xdist worker is a long-lived process that by the time it reaches an SB3 test may
 hold a Ray client, JAX's thread pools and a dozen other native libraries from earlier test
 files; PyTorch is then loaded beside all of them. CI stop 40 lost a worker to a native crash
-on the first torch-using test of such a process (the file passes on its own and after Ray,
-JAX and matplotlib in one script: not reproduced here). A spawned child starts clean, carries
-faulthandler so a crash prints its own stack, and a crash fails the one test with that message
-instead of taking the worker and the rest of its files down.
+during the first SB3 test of such a process (its stack was cut from the log; the file passes
+on its own and after Ray, JAX and matplotlib in one script). A later local run caught the same
+kind of crash in another test (tests/test_config_fields.py) with its stack: a segmentation fault
+inside JAX's persistent-cache write (``compilation_cache.put_executable_and_time`` →
+``executable.serialize()``), so torch is not needed for it and this isolation does not remove
+it. What it does: the SB3 check runs in a clean child with faulthandler, and a crash there fails
+that one test with its own stack instead of taking the worker and the rest of its files down.
 """
+
 
 from __future__ import annotations
 
