@@ -12,7 +12,6 @@ it. What it does: the SB3 check runs in a clean child with faulthandler, and a c
 that one test with its own stack instead of taking the worker and the rest of its files down.
 """
 
-
 from __future__ import annotations
 
 import faulthandler
