@@ -126,6 +126,7 @@ class Recorder:
         self.packages = tuple(packages)
         self.started_at = time.time()
         self.load_before = load_average()
+        self.commit_at_start = git_commit()
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -137,7 +138,14 @@ class Recorder:
             "load_average_after": load_average(),
             "packages": package_versions(self.packages),
             "git_commit": git_commit(),
+            **self._moved(),
         }
+
+    def _moved(self) -> dict[str, Any]:
+        """``git_commit_at_start`` where the checkout changed while the benchmark ran (a long
+        run's code is the start's; ``git_commit`` is read when the results are written)."""
+        now = git_commit()
+        return {} if self.commit_at_start == now else {"git_commit_at_start": self.commit_at_start}
 
     def write(self, payload: dict[str, Any], markdown: str | Sequence[str] = "",
               name: str | None = None) -> tuple[Path, Path]:

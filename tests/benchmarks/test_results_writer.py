@@ -60,3 +60,11 @@ def test_rewrite_markdown_keeps_the_meta_table(tmp_path: Path) -> None:
     md_path.unlink()
     _results.rewrite_markdown(json_path, lambda res: f"n = {res['n']}")
     assert md_path.read_text() == first
+
+
+def test_a_checkout_that_moved_during_the_run_is_recorded(tmp_path: Path, monkeypatch) -> None:
+    commits = iter(["aaaa", "bbbb", "bbbb"])
+    monkeypatch.setattr(_results, "git_commit", lambda: next(commits))
+    rec = _results.Recorder("demo", out_dir=tmp_path)  # reads "aaaa" at the start
+    meta = json.loads(rec.write({"x": 1})[0].read_text())["meta"]
+    assert meta["git_commit"] == "bbbb" and meta["git_commit_at_start"] == "aaaa"
