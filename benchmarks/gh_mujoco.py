@@ -25,9 +25,9 @@ thesis reports as few as 0.2; None if never reached), the mean curve,
 torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
 (``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
 policies that only stand and collect the alive bonus, with ``direction_velocity_by_eval`` (each
-seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's largest). Run again on finished runs, the script only
-summarises them anew: the wall-clock is the earlier invocation's, which
-``summary_of_runs_made_by`` names (command, date, commit).
+seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's largest). Run
+again on finished runs, the script only summarises them anew: the wall-clock is the earlier
+invocation's, which ``summary_of_runs_made_by`` names (command, date, commit).
 
 Budget (measured CPU time, all threads, per 1000 env steps at the preset settings: HalfCheetah
 ≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR; one evaluation, 25 × 1000 steps,
@@ -147,16 +147,6 @@ def metric_curve(run_dir: Path, key: str) -> list[float]:
     return [float(r[key]) for r in read_metrics(run_dir) if key in r]
 
 
-def final_metric(run_dirs: list[Path], key: str) -> list[float]:
-    """Each run's ``key`` at its last evaluation that logged it (``metrics.jsonl``)."""
-    out = []
-    for d in run_dirs:
-        vals = [r[key] for r in read_metrics(d) if key in r]
-        if vals:
-            out.append(float(vals[-1]))
-    return out
-
-
 def summarise(root: Path, families: list[str], strategies: list[str], seeds: int, wall_s: float,
               quick: bool, settings: dict[str, list[str]]) -> dict:
     out: dict = {"seeds": seeds, "strategies": list(strategies), "quick": quick,
@@ -168,6 +158,7 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
         none_steps, none_mean, _ = aggregate(by["none"])
         none_final, none_budget = float(none_mean[-1]), float(none_steps[-1])
         none_finals = [c.returns[-1] for c in by["none"]]
+        none_over_run = [mean_over_run(c.returns) for c in by["none"]]
         env_out = {}
         for s, group in by.items():
             steps, mean, std = aggregate(group)
@@ -182,8 +173,7 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
                 "margin_vs_none": margin, "margin_vs_none_in_se": margin_se,
                 "mean_over_run_returns": over_run,
                 "mean_over_run_mean": float(np.mean(over_run)),
-                "mean_over_run_margin_vs_none_in_se": margin_in_se(
-                    over_run, [mean_over_run(c.returns) for c in by["none"]])[1],
+                "mean_over_run_margin_vs_none_in_se": margin_in_se(over_run, none_over_run)[1],
                 "final_env_steps": int(steps[-1]),
                 "steps_to_reach_none_final": reach,
                 "steps_fraction_to_none_final": None if reach is None else reach / none_budget,
@@ -192,11 +182,11 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
                 "curve_steps": steps.tolist(), "curve_mean": mean.tolist(),
                 "curve_std": std.tolist(),
             }
-            velocity = final_metric([c.run_dir for c in group], "eval/direction_velocity")
-            if velocity:
-                row["final_direction_velocity"] = velocity
-                row["final_direction_velocity_mean"] = float(np.mean(velocity))
-                by_eval = [metric_curve(c.run_dir, "eval/direction_velocity") for c in group]
+            by_eval = [v for v in (metric_curve(c.run_dir, "eval/direction_velocity")
+                                   for c in group) if v]
+            if by_eval:  # AntDirection: one read of each run's log for all three
+                row["final_direction_velocity"] = [v[-1] for v in by_eval]
+                row["final_direction_velocity_mean"] = float(np.mean([v[-1] for v in by_eval]))
                 row["direction_velocity_by_eval"] = by_eval
                 row["peak_direction_velocity"] = [max(v) for v in by_eval]
             env_out[s] = row
