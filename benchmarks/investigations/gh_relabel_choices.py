@@ -104,16 +104,12 @@ def main(argv: list[str] | None = None) -> None:
         runs = {d.name: run_choices(d, args.horizon, rng) for d in dirs}
         mean = {k: float(np.mean([r[k] for r in runs.values()]))
                 for k in ("cos_own_relabeled_mean", "share_cos_above_0_9", "cos_random_pair_mean")}
-        mean["relabeled_abs_mean"] = np.mean(
-            [r["relabeled_abs_mean"] for r in runs.values()], 0).tolist()
-        mean["original_abs_mean"] = np.mean(
-            [r["original_abs_mean"] for r in runs.values()], 0).tolist()
+        for k in ("relabeled_abs_mean", "original_abs_mean", "relabeled_largest_share"):
+            mean[k] = np.mean([r[k] for r in runs.values()], 0).tolist()
         pct = [r["air_chosen_percentile_second_half_mean"] for r in runs.values()
                if "air_chosen_percentile_second_half_mean" in r]
         if pct:
             mean["air_chosen_percentile_second_half_mean"] = float(np.mean(pct))
-        mean["relabeled_largest_share"] = np.mean(
-            [r["relabeled_largest_share"] for r in runs.values()], 0).tolist()
         out["strategies"][s] = {"runs": runs, "mean_over_runs": mean}
         rows.append((s, len(runs), f"{mean['cos_own_relabeled_mean']:.2f}",
                      f"{mean['share_cos_above_0_9']:.2f}", f"{mean['cos_random_pair_mean']:.2f}",
