@@ -129,6 +129,9 @@ class Recorder:
         self.commit_at_start = git_commit()
 
     def meta(self) -> dict[str, Any]:
+        commit = git_commit()
+        moved = {} if commit == self.commit_at_start else {"git_commit_at_start":
+                                                            self.commit_at_start}
         return {
             "command": self.command,
             "date": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(self.started_at)),
@@ -137,15 +140,9 @@ class Recorder:
             "load_average_before": self.load_before,
             "load_average_after": load_average(),
             "packages": package_versions(self.packages),
-            "git_commit": git_commit(),
-            **self._moved(),
+            "git_commit": commit,  # read when the results are written
+            **moved,  # the start's, where the checkout changed while the benchmark ran
         }
-
-    def _moved(self) -> dict[str, Any]:
-        """``git_commit_at_start`` where the checkout changed while the benchmark ran (a long
-        run's code is the start's; ``git_commit`` is read when the results are written)."""
-        now = git_commit()
-        return {} if self.commit_at_start == now else {"git_commit_at_start": self.commit_at_start}
 
     def write(self, payload: dict[str, Any], markdown: str | Sequence[str] = "",
               name: str | None = None) -> tuple[Path, Path]:
