@@ -25,7 +25,9 @@ thesis reports as few as 0.2; None if never reached), the mean curve,
 torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
 (``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
 policies that only stand and collect the alive bonus, with ``direction_velocity_by_eval`` (each
-seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's largest). Run
+seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's largest), and
+for every strategy but None the margins of both over None's in standard errors of the
+difference (``final_`` / ``peak_direction_velocity_margin_vs_none_in_se``). Run
 again on finished runs, the script only summarises them anew: the wall-clock is the earlier
 invocation's, which ``summary_of_runs_made_by`` names (command, date, commit).
 
@@ -159,6 +161,9 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
         none_final, none_budget = float(none_mean[-1]), float(none_steps[-1])
         none_finals = [c.returns[-1] for c in by["none"]]
         none_over_run = [mean_over_run(c.returns) for c in by["none"]]
+        velocity = {s: [v for v in (metric_curve(c.run_dir, "eval/direction_velocity")
+                                    for c in group) if v] for s, group in by.items()}
+        none_velocity = velocity["none"]  # AntDirection only: one read of each run's log
         env_out = {}
         for s, group in by.items():
             steps, mean, std = aggregate(group)
@@ -182,13 +187,18 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
                 "curve_steps": steps.tolist(), "curve_mean": mean.tolist(),
                 "curve_std": std.tolist(),
             }
-            by_eval = [v for v in (metric_curve(c.run_dir, "eval/direction_velocity")
-                                   for c in group) if v]
-            if by_eval:  # AntDirection: one read of each run's log for all three
-                row["final_direction_velocity"] = [v[-1] for v in by_eval]
-                row["final_direction_velocity_mean"] = float(np.mean([v[-1] for v in by_eval]))
+            by_eval = velocity[s]
+            if by_eval:
+                final_v, peak_v = [v[-1] for v in by_eval], [max(v) for v in by_eval]
+                row["final_direction_velocity"] = final_v
+                row["final_direction_velocity_mean"] = float(np.mean(final_v))
                 row["direction_velocity_by_eval"] = by_eval
-                row["peak_direction_velocity"] = [max(v) for v in by_eval]
+                row["peak_direction_velocity"] = peak_v
+                if none_velocity and s != "none":
+                    row["final_direction_velocity_margin_vs_none_in_se"] = margin_in_se(
+                        final_v, [v[-1] for v in none_velocity])[1]
+                    row["peak_direction_velocity_margin_vs_none_in_se"] = margin_in_se(
+                        peak_v, [max(v) for v in none_velocity])[1]
             env_out[s] = row
         out["envs"][env] = env_out
     return out
@@ -203,6 +213,7 @@ def markdown(res: dict) -> str:
             final = f"{r['final_eval_return_mean']:.1f} ± {r['final_eval_return_std']:.1f}"
             margin = r.get("margin_vs_none_in_se")
             velocity = r.get("final_direction_velocity_mean")
+            v_margin = r.get("final_direction_velocity_margin_vs_none_in_se")
             over = r.get("mean_over_run_margin_vs_none_in_se")
             over_run = ("—" if "mean_over_run_mean" not in r else
                         f"{r['mean_over_run_mean']:.1f}" + ("" if over is None or s == "none"
@@ -212,7 +223,8 @@ def markdown(res: dict) -> str:
                          "—" if r["steps_to_reach_none_final"] is None
                          else int(r["steps_to_reach_none_final"]),
                          "never" if frac is None else f"{frac:.2f}",
-                         "—" if velocity is None else f"{velocity:.2f}",
+                         "—" if velocity is None else f"{velocity:.2f}"
+                         + ("" if v_margin is None else f" ({v_margin:+.1f})"),
                          "—" if share is None else f"{share:.3f}"))
     intro = (f"Seeds: {res['seeds']}{' (quick smoke test: not a result)' if res['quick'] else ''}"
              f"; wall-clock {res['wall_clock_s'] / 60:.1f} min. Final = each run's last "
@@ -220,7 +232,8 @@ def markdown(res: dict) -> str:
     table = md_table(("env", "strategy", "final eval return", "vs None (s.e.)",
                       "mean over the run (vs None, s.e.)",
                       "env steps to reach None's final", "steps_fraction_to_none_final",
-                      "velocity along the commanded direction", "relabel share of train time"),
+                      "velocity along the commanded direction (vs None, s.e.)",
+                      "relabel share of train time"),
                      rows)
     return f"{intro}\n\n{table}\n"
 

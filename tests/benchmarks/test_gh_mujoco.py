@@ -76,8 +76,10 @@ def _fake_run(d: Path, strategy: str, seed: int, returns: list[float],
 
 def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
     env = tmp_path / "HalfCheetahMultiObjective"
+    none_velocity = ([0.0, 0.1, 0.0], [0.0, 0.3, 0.1])  # peaks 0.1, 0.3; finals 0.0, 0.1
     for seed, curve in enumerate(([0.0, 1.0, 3.0], [0.0, 3.0, 5.0])):  # over the run: 2, 4
-        _fake_run(env / "none" / f"seed{seed}", "none", seed, curve)
+        _fake_run(env / "none" / f"seed{seed}", "none", seed, curve,
+                  velocity=none_velocity[seed])
     for seed, curve in enumerate(([0.0, 4.0, 4.0], [0.0, 6.0, 6.0])):  # over the run: 4, 6
         _fake_run(env / "air" / f"seed{seed}", "air", seed, curve,
                   velocity=[0.0, 0.5 + seed, 0.1])
@@ -88,6 +90,12 @@ def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
     assert air["direction_velocity_by_eval"] == [[0.0, 0.5, 0.1], [0.0, 1.5, 0.1]]
     assert air["peak_direction_velocity"] == [0.5, 1.5]
     assert air["final_direction_velocity"] == [0.1, 0.1]
+    # velocity margins over None: peaks 1.0 against 0.2 (sample variances 0.5 and 0.02, se
+    # √0.26); finals 0.1 against 0.05 (variances 0 and 0.005, se 0.05)
+    assert air["peak_direction_velocity_margin_vs_none_in_se"] == pytest.approx(0.8 / 0.26**0.5)
+    assert air["final_direction_velocity_margin_vs_none_in_se"] == pytest.approx(1.0)
+    assert "peak_direction_velocity_margin_vs_none_in_se" not in \
+        res["envs"]["HalfCheetahMultiObjective"]["none"]
     # means 5 and 3, sample variances 2 and 2 over 2 seeds each: se √2, margin 2/√2
     assert air["mean_over_run_margin_vs_none_in_se"] == pytest.approx(2.0 / 2.0**0.5)
     # the finals: 5 against 4, the same standard error
