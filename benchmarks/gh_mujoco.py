@@ -227,7 +227,9 @@ def markdown(res: dict) -> str:
                          + ("" if v_margin is None else f" ({v_margin:+.1f})"),
                          "—" if share is None else f"{share:.3f}"))
     intro = (f"Seeds: {res['seeds']}{' (quick smoke test: not a result)' if res['quick'] else ''}"
-             f"; wall-clock {res['wall_clock_s'] / 60:.1f} min. Final = each run's last "
+             + ("; wall-clock not measured (this summary trained nothing)"
+                if res["wall_clock_s"] is None else f"; wall-clock {res['wall_clock_s'] / 60:.1f} min")
+             + ". Final = each run's last "
              "evaluation (deterministic policy, 25 fixed tasks), mean ± std over seeds.")
     table = md_table(("env", "strategy", "final eval return", "vs None (s.e.)",
                       "mean over the run (vs None, s.e.)",
@@ -288,6 +290,9 @@ def main(argv: list[str] | None = None) -> None:
         res["wall_clock_s"] = previous["wall_clock_s"]
         res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
             k: previous["meta"].get(k) for k in ("command", "date", "git_commit")}
+    elif not trained:  # the runs came from other invocations (or another name): not timed here
+        res["wall_clock_s"] = None
+        res["summary_of_runs_made_by"] = "other invocations (no earlier results file of this name)"
     rec.write(res, markdown(res))
     write_report([root], out_dir / name, force=True)  # this script's own outputs, like its JSON
     print(markdown(res))

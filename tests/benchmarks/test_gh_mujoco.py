@@ -122,3 +122,16 @@ def test_finished_runs_are_summarised_anew_with_the_earlier_wall_clock(tmp_path:
     assert res["summary_of_runs_made_by"] == {
         "command": "python benchmarks/gh_mujoco.py --name x", "date": "d", "git_commit": "c"}
     assert res["envs"]["HalfCheetahMultiObjective"]["air"]["mean_over_run_returns"] == [1.5, 2.5]
+
+
+def test_a_summary_that_trained_nothing_and_has_no_earlier_file_is_not_timed(tmp_path: Path):
+    import json
+    root, out = tmp_path / "runs", tmp_path / "results"
+    for s in ("none", "air"):
+        _fake_run(root / "HalfCheetahMultiObjective" / s / "seed0", s, 0, [0.0, 1.0, 2.0])
+    gh_mujoco.main(["--families", "HalfCheetahMultiObjective", "--strategies", "none,air",
+                    "--seeds", "1", "--steps", "200", "--root", str(root), "--out-dir", str(out),
+                    "--name", "y"])
+    res = json.loads((out / "y.json").read_text())
+    assert res["wall_clock_s"] is None and "other invocations" in res["summary_of_runs_made_by"]
+    assert "wall-clock not measured" in (out / "y.md").read_text()
