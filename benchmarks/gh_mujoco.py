@@ -20,7 +20,8 @@ standard errors of the difference of the finals; the issue's goal is ≥ +2),
 one: how fast it learned), their mean and ``mean_over_run_margin_vs_none_in_se``,
 ``steps_to_reach_none_final`` (first eval step at which the strategy's mean curve reaches
 None's final mean return) and ``steps_fraction_to_none_final`` (that ÷ None's budget; the
-thesis reports as few as 0.2; None if never reached), the mean curve,
+thesis reports as few as 0.2; None if never reached), the mean curve and each seed's evaluations
+(``eval_returns_by_seed``),
 ``relabel_fraction_of_train_time``, and for AntDirection ``final_direction_velocity``: the
 torso's velocity along the commanded direction, averaged over the evaluation episodes' steps
 (``AntDirection.step_metrics``): positive when the policies run where they are told, ≈ 0 for
@@ -184,6 +185,7 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
                 "steps_fraction_to_none_final": None if reach is None else reach / none_budget,
                 "relabel_fraction_of_train_time": relabel_fraction(
                     [d for d in dirs if d.parent.name == s]),
+                "eval_returns_by_seed": [np.asarray(c.returns).tolist() for c in group],
                 "curve_steps": steps.tolist(), "curve_mean": mean.tolist(),
                 "curve_std": std.tolist(),
             }
@@ -292,7 +294,7 @@ def main(argv: list[str] | None = None) -> None:
             k: previous["meta"].get(k) for k in ("command", "date", "git_commit")}
     elif not trained:  # the runs came from other invocations (or another name): not timed here
         res["wall_clock_s"] = None
-        res["summary_of_runs_made_by"] = "other invocations (no earlier results file of this name)"
+        res["runs_trained_elsewhere"] = True
     rec.write(res, markdown(res))
     write_report([root], out_dir / name, force=True)  # this script's own outputs, like its JSON
     print(markdown(res))

@@ -168,7 +168,8 @@ def _took(wall: Any) -> str:
 def meta_line(data: dict[str, Any]) -> str:
     """The command, date, commit and wall clock of a results file; for a new summary of runs an
     earlier invocation made (``summary_of_runs_made_by``), that invocation's, its wall clock
-    (the file's ``wall_clock_s``), and when the summary was redone."""
+    (the file's ``wall_clock_s``), and when the summary was redone; for a summary whose runs
+    other invocations trained (``runs_trained_elsewhere``), no wall clock."""
     meta = data.get("meta", {})
     commit = (meta.get("git_commit") or "")[:7] or "—"
     made = data.get("summary_of_runs_made_by")
@@ -177,6 +178,9 @@ def meta_line(data: dict[str, Any]) -> str:
         return (f"_`{made.get('command', '?')}` — {str(made.get('date', '?'))[:10]}, commit "
                 f"{made_commit}{_took(data.get('wall_clock_s'))}; summarised anew "
                 f"{str(meta.get('date', '?'))[:10]}, commit {commit}_")
+    if data.get("runs_trained_elsewhere"):  # a summary only: its own seconds time nothing
+        return (f"_`{meta.get('command', '?')}` — {str(meta.get('date', '?'))[:10]}, commit "
+                f"{commit}; a summary of runs trained by other invocations_")
     return (f"_`{meta.get('command', '?')}` — {str(meta.get('date', '?'))[:10]}, commit "
             f"{commit}{_took(meta.get('wall_clock_s'))}_")
 

@@ -85,3 +85,12 @@ def test_a_new_summary_of_earlier_runs_names_the_invocation_that_made_them():
     assert render.meta_line(data) == (
         "_`python benchmarks/g.py --name g` — 2026-12-20, commit 1234567, 25 min; summarised "
         "anew 2026-12-24, commit 89abcde_")
+
+
+def test_a_summary_of_runs_other_invocations_trained_gives_no_wall_clock():
+    data = {"wall_clock_s": None, "runs_trained_elsewhere": True,
+            "meta": {"command": "python benchmarks/g.py --name h", "date": "2026-12-24T11:00:00",
+                     "git_commit": "89abcdef00", "wall_clock_s": 2.0}}
+    assert render.meta_line(data) == (
+        "_`python benchmarks/g.py --name h` — 2026-12-24, commit 89abcde; a summary of runs "
+        "trained by other invocations_")

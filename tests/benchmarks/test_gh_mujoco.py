@@ -133,5 +133,5 @@ def test_a_summary_that_trained_nothing_and_has_no_earlier_file_is_not_timed(tmp
                     "--seeds", "1", "--steps", "200", "--root", str(root), "--out-dir", str(out),
                     "--name", "y"])
     res = json.loads((out / "y.json").read_text())
-    assert res["wall_clock_s"] is None and "other invocations" in res["summary_of_runs_made_by"]
+    assert res["wall_clock_s"] is None and res["runs_trained_elsewhere"]
     assert "wall-clock not measured" in (out / "y.md").read_text()
