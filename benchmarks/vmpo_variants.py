@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import command_line, md_table, write_results
+from _results import RESULTS_DIR, command_line, md_table, previous_results, write_results
 from _runs import needs_steps, resume_command, run_queue, train_command
 
 from taskrl.run import load_config, read_metrics
@@ -101,10 +101,13 @@ def summarise_run(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def summarise(root: Path, variants: dict[str, list[str]], steps: int) -> dict[str, Any]:
+def summarise(root: Path, variants: dict[str, list[str]], steps: int,
+              seeds: int) -> dict[str, Any]:
+    """Each variant over seeds 0 … ``seeds`` − 1 (a variant's dir may hold more, e.g. a control
+    linked in from a 10-seed run: the rows compare the same seeds)."""
     out = {}
     for name, extra in variants.items():
-        dirs = sorted((root / name).glob("seed*"))
+        dirs = [root / name / f"seed{k}" for k in range(seeds)]
         runs = [summarise_run(d) for d in dirs
                 if (d / "config.yaml").exists() and read_metrics(d)
                 and read_metrics(d)[-1]["env_steps"] >= steps]
@@ -189,7 +192,12 @@ def main(argv: list[str] | None = None) -> None:
     res = {"preset": args.preset, "total_steps": args.steps, "eval_every": args.eval_every,
            "command": command_line(), "date": time.strftime("%Y-%m-%d"),
            "wall_clock_s": round(time.time() - t0, 1),
-           "variants": summarise(root, variants, args.steps)}
+           "variants": summarise(root, variants, args.steps, args.seeds)}
+    previous = previous_results(args.name, Path(args.out_dir) if args.out_dir else RESULTS_DIR)
+    if not trials and previous:  # a new summary of the runs an earlier invocation trained
+        res["wall_clock_s"] = previous["wall_clock_s"]
+        res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
+            k: previous.get("meta", {}).get(k) for k in ("command", "date", "git_commit")}
     if args.out_dir:
         write_results(args.name, res, markdown(res), out_dir=Path(args.out_dir))
     else:

@@ -39,3 +39,11 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     cfg = (tmp_path / "runs" / "gae" / "seed1" / "config.yaml").read_text()
     assert "gae_lambda: 0.95" in cfg and "per_dim_kl: true" in cfg
     assert "KL_Σ / ε_Σ" in (tmp_path / "out" / "tiny.md").read_text()
+    # Summarised again over fewer seeds: nothing trains, only seeds 0 … n−1 count (a linked-in
+    # control may hold more), and the wall clock stays the invocation's that trained the runs
+    vv.main([*argv[:7], "1", *argv[8:]])
+    again = json.loads((tmp_path / "out" / "tiny.json").read_text())
+    assert again["variants"]["gae"]["seeds"] == 1
+    assert again["variants"]["gae"]["final_returns"] == res["variants"]["gae"]["final_returns"][:1]
+    assert again["wall_clock_s"] == res["wall_clock_s"]
+    assert again["summary_of_runs_made_by"]["command"] == res["meta"]["command"]
