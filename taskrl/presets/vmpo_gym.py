@@ -32,6 +32,16 @@ seeds 0-4 it ended at 2503 ± 515 against 1423 ± 198 (vmpo_variants5); on 10 se
 within the seed spread (1661 ± 382 and 1339 ± 233, vmpo_variants6_10seeds) and on the held-out
 seeds 5-9 the small-budget schedule is ahead, so ``vmpo-hopper`` keeps the small-budget schedule,
 which also takes half the wall clock (parity: 211 s against 424 s per 1M run).
+
+``vmpo-hopper`` then takes the bounds and initial multipliers of Stoix's continuous V-MPO
+(``REFERENCE_MULTIPLIERS``; vmpo_variants7_stoix, 5 seeds × 1M: 2911 ± 128 against 1423 ± 198 on
+the same seeds; ``vmpo-hopper-thesis-bounds`` keeps the earlier settings). The large initial
+multipliers carry the gain: the same bounds with the thesis' initial multipliers of 1 end
+near the old preset (vmpo_variants8_stoix_eps). They are a setting for budgets of ~1M env steps:
+η and α_μ take ~100k env steps to fall from 10 at the multiplier learning rate, and
+InvertedPendulum-v5 at 80k env steps stays at a return of ≈ 50 with them (1000 with the thesis'
+initial values), so ``vmpo-invertedpendulum`` and, not measured with them yet,
+``vmpo-halfcheetah`` keep :data:`CONTINUOUS`.
 """
 
 from __future__ import annotations
@@ -51,6 +61,13 @@ CONTINUOUS = replace(GYM, normalize_obs=True, state_dependent_std=False, max_gra
                      separate_value_torso=True)
 """The small-budget schedule with the four network changes of the Hopper diagnosis."""
 
+REFERENCE_MULTIPLIERS = replace(CONTINUOUS, per_dim_kl=True, eps_eta=0.05, eps_alpha_mu=0.05,
+                                eps_alpha_sigma=5e-4, eta_init=10.0, alpha_mu_init=10.0,
+                                alpha_sigma_init=500.0)
+""":data:`CONTINUOUS` with the bounds and initial multipliers of Stoix's continuous V-MPO: ε_η
+0.05; ε_μ 0.05 and ε_Σ 5e-4 per action dimension; η and α_μ starting at 10, α_Σ at 500 (Stoix
+starts them at softplus(10) and softplus(500)); module docstring."""
+
 HIGH_RATIO = replace(CONTINUOUS, batch_size=4, replay_ratio=16.0, gae_lambda=0.95, t_target=256,
                      eps_alpha_mu=0.015)
 """16 learner steps per segment, π_old every 256 of them, a wider mean bound (module docstring)."""
@@ -66,9 +83,13 @@ _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
     "vmpo-invertedpendulum": (CONTINUOUS, "InvertedPendulum-v5", 100_000, 10_000,
                               ("small-budget schedule, normaliser / global std / clipping / "
                               "separate value torso")),
-    "vmpo-hopper": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
+    "vmpo-hopper": (REFERENCE_MULTIPLIERS, "Hopper-v5", 1_000_000, 20_000,
                     ("small-budget schedule, normaliser / global std / clipping / separate "
-                    "value torso")),
+                    "value torso, Stoix's bounds and initial multipliers")),
+    "vmpo-hopper-thesis-bounds": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
+                                  ("small-budget schedule, normaliser / global std / clipping / "
+                                   "separate value torso, the thesis' bounds (vmpo-hopper until "
+                                   "2026-12-24)")),
     "vmpo-hopper-rr16": (HIGH_RATIO, "Hopper-v5", 1_000_000, 20_000,
                          ("replay ratio 16 with π_old every 256 learner steps, GAE(0.95), ε_αμ "
                           "0.015, normaliser / global std / clipping / separate value torso")),
