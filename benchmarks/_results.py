@@ -212,6 +212,14 @@ def previous_results(name: str, out_dir: Path = RESULTS_DIR) -> dict[str, Any] |
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def made_by(previous: dict[str, Any]) -> dict[str, Any]:
+    """Who trained the runs an earlier results file summarised: its ``summary_of_runs_made_by``
+    if it was itself a re-summary, else its own command, date and commit (for a new summary of
+    the same runs, which keeps that file's ``wall_clock_s``)."""
+    return previous.get("summary_of_runs_made_by") or {
+        k: previous.get("meta", {}).get(k) for k in ("command", "date", "git_commit")}
+
+
 def marked_kept(entries: dict[str, dict[str, Any]], origin: Any) -> dict[str, dict[str, Any]]:
     """Entries of an earlier results file that stand in for run dirs not on this machine (run
     dirs are not in git): copies marked ``kept_from`` — the mark they already carry if they were

@@ -63,7 +63,7 @@ from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
-from _results import Recorder, md_table, previous_results
+from _results import Recorder, made_by, md_table, previous_results
 from _runs import resume_command, run_queue, train_command
 
 STRATEGIES = ("none", "random", "her", "advantage", "air")
@@ -290,8 +290,7 @@ def main(argv: list[str] | None = None) -> None:
     previous = previous_results(name, out_dir)
     if not trained and previous:  # a new summary of runs an earlier invocation made
         res["wall_clock_s"] = previous["wall_clock_s"]
-        res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
-            k: previous["meta"].get(k) for k in ("command", "date", "git_commit")}
+        res["summary_of_runs_made_by"] = made_by(previous)
     elif not trained:  # the runs came from other invocations (or another name): not timed here
         res["wall_clock_s"] = None
         res["runs_trained_elsewhere"] = True

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _results import RESULTS_DIR, command_line, md_table, previous_results, write_results
+from _results import RESULTS_DIR, command_line, made_by, md_table, previous_results, write_results
 from _runs import needs_steps, resume_command, run_queue, train_command
 
 from taskrl.run import load_config, read_metrics
@@ -196,8 +196,7 @@ def main(argv: list[str] | None = None) -> None:
     previous = previous_results(args.name, Path(args.out_dir) if args.out_dir else RESULTS_DIR)
     if not trials and previous:  # a new summary of the runs an earlier invocation trained
         res["wall_clock_s"] = previous["wall_clock_s"]
-        res["summary_of_runs_made_by"] = previous.get("summary_of_runs_made_by") or {
-            k: previous.get("meta", {}).get(k) for k in ("command", "date", "git_commit")}
+        res["summary_of_runs_made_by"] = made_by(previous)
     if args.out_dir:
         write_results(args.name, res, markdown(res), out_dir=Path(args.out_dir))
     else:

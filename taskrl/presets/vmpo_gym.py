@@ -38,10 +38,11 @@ which also takes half the wall clock (parity: 211 s against 424 s per 1M run).
 the same seeds; ``vmpo-hopper-thesis-bounds`` keeps the earlier settings). The large initial
 multipliers carry the gain: the same bounds with the thesis' initial multipliers of 1 end
 near the old preset (vmpo_variants8_stoix_eps). They are a setting for budgets of ~1M env steps:
-η and α_μ take ~100k env steps to fall from 10 at the multiplier learning rate, and
-InvertedPendulum-v5 at 80k env steps stays at a return of ≈ 50 with them (1000 with the thesis'
-initial values), so ``vmpo-invertedpendulum`` and, not measured with them yet,
-``vmpo-halfcheetah`` keep :data:`CONTINUOUS`.
+η and α_μ come down from 10 only slowly at the multiplier learning rate, and InvertedPendulum-v5
+does not learn with them in the slow test's 80k env steps (it does with the thesis' initial
+values), so ``vmpo-invertedpendulum`` and, not measured with them yet, ``vmpo-halfcheetah`` keep
+:data:`CONTINUOUS`. On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
+ratio 0.56 to PPO); over 10 seeds the parity ratio is 0.96 (parity.json).
 """
 
 from __future__ import annotations
