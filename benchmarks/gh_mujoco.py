@@ -30,7 +30,10 @@ seed's value at every evaluation) and ``peak_direction_velocity`` (each seed's l
 for every strategy but None the margins of both over None's in standard errors of the
 difference (``final_`` / ``peak_direction_velocity_margin_vs_none_in_se``). Run
 again on finished runs, the script only summarises them anew: the wall-clock is the earlier
-invocation's, which ``summary_of_runs_made_by`` names (command, date, commit).
+invocation's, which ``summary_of_runs_made_by`` names (command, date, commit). Run with a larger
+``--steps`` on runs made with the same settings otherwise (the schedule and ``replay_size`` then
+given with ``--set``), it trains them on to the new budget (``taskrl resume RUN total_steps=N``);
+with other settings it stops with a one-line error naming the fields that differ.
 
 Budget (measured CPU time, all threads, per 1000 env steps at the preset settings: HalfCheetah
 ≈ 1.0 s for every strategy, Ant ≈ 1.2 s and ≈ 2.3 s with AIR; one evaluation, 25 × 1000 steps,
@@ -43,6 +46,10 @@ on 2 idle cores (``--families`` runs one family: HalfCheetah ≈ 1.5 h, Ant ≈ 
         --strategies none,advantage,air --name gh_mujoco_halfcheetah_450k  # ≈ 1.1 h
     python benchmarks/gh_mujoco.py --steps 150000 --seeds 3 --own-candidate true --name gh_mujoco
                                                                     # the earlier 150k run
+    python benchmarks/gh_mujoco.py --families AntDirection --strategies none,advantage \
+        --steps 450000 --set updates_per_loop=1000 --set eval_every=15000 \
+        --set checkpoint_every=50000 --set replay_size=300000 --name gh_ant_u1000_450k_5seeds
+                                     # the 150k u1000 runs (gh_ant_u1000_150k_5seeds) trained on
     python benchmarks/gh_mujoco.py --families Fetch --strategies none,her,air --steps 50000 \
         --seeds 3 --name gh_fetch_50k                               # Fig 3.4c
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
@@ -53,13 +60,15 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
+from taskrl.config import apply_overrides
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
 from taskrl.report.stats import margin_in_se
-from taskrl.run import read_metrics
+from taskrl.run import load_config, read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
@@ -105,27 +114,51 @@ def mean_over_run(returns: np.ndarray) -> float:
     return float(np.mean(returns[1:])) if len(returns) > 1 else float(returns[0])
 
 
-def _finished(run_dir: Path) -> bool:
-    """The run's log reached its budget (``total_steps`` in its config)."""
+def _budget(run_dir: Path) -> int:
+    """The run's budget (``total_steps`` in its ``config.yaml``)."""
     import yaml
 
-    total = yaml.safe_load((run_dir / "config.yaml").read_text()).get("total_steps")
+    return int(yaml.safe_load((run_dir / "config.yaml").read_text())["total_steps"])
+
+
+def _finished(run_dir: Path) -> bool:
+    """The run's log reached its budget."""
     steps = [row.get("env_steps", 0) for row in read_metrics(run_dir)]
-    return bool(steps) and total is not None and max(steps) >= total
+    return bool(steps) and max(steps) >= _budget(run_dir)
+
+
+def check_same_settings(run_dir: Path, settings: list[str]) -> None:
+    """A run trained on to a larger budget must have been made with ``settings`` (all but
+    ``total_steps``), so the extended run is the one the documented command trains from
+    scratch; otherwise a one-line error naming the fields that differ."""
+    config = load_config(run_dir)
+    wanted = apply_overrides(config, [kv for kv in settings if not kv.startswith("total_steps=")])
+    differ = [f"{f.name}: {getattr(config, f.name)!r} in the run, {getattr(wanted, f.name)!r} "
+              "asked" for f in fields(config) if getattr(config, f.name) != getattr(wanted, f.name)]
+    if differ:
+        raise SystemExit(f"gh_mujoco: {run_dir} was trained with other settings ({'; '.join(differ)})"
+                         "; pass the same --set values to train it on, or use another --root")
 
 
 def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, jobs: int,
             settings: dict[str, list[str]]) -> int:
-    """Train (or resume) every run not finished under ``root``; the number of trials run."""
+    """Train (or resume) every run not finished under ``root``; a run made for a smaller
+    budget with the same settings trains on to the budget in ``settings`` (``taskrl resume RUN
+    total_steps=N``: the same run as one trained for N from the start, since no SAC setting
+    depends on the budget). The number of trials run."""
     trials = []
     for env in families:
         prefix = FAMILIES[env]
+        steps = int([kv for kv in settings[env] if kv.startswith("total_steps=")][-1].split("=")[1])
         for strategy in strategies:
             for seed in range(seeds):
                 run_dir = root / env / strategy / f"seed{seed}"
                 if not (run_dir / "config.yaml").exists():
                     trials.append(train_command(f"{prefix}-{strategy}", seed, settings[env],
                                                 run_dir))
+                elif _budget(run_dir) < steps:
+                    check_same_settings(run_dir, settings[env])
+                    trials.append(resume_command(run_dir, total_steps=steps))
                 elif not _finished(run_dir):  # interrupted: `taskrl resume` continues exactly
                     # from its newest checkpoint (from scratch if it has none); never redone
                     trials.append(resume_command(run_dir))

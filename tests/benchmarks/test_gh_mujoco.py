@@ -135,3 +135,36 @@ def test_a_summary_that_trained_nothing_and_has_no_earlier_file_is_not_timed(tmp
     res = json.loads((out / "y.json").read_text())
     assert res["wall_clock_s"] is None and res["runs_trained_elsewhere"]
     assert "wall-clock not measured" in (out / "y.md").read_text()
+
+
+def _real_run_config(d: Path, overrides: list[str]) -> None:
+    """A run dir holding only the ``config.yaml`` that ``taskrl train`` would write."""
+    import yaml
+
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+    d.mkdir(parents=True)
+    config = apply_overrides(get_preset("gh-antdirection-none"), overrides)
+    (d / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+
+
+def test_a_shorter_run_with_the_same_settings_is_trained_on_to_the_new_budget(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    short = gh_mujoco.overrides("AntDirection", 150_000, False, quick=False,
+                                extra=["updates_per_loop=1000"])
+    _real_run_config(tmp_path / "AntDirection" / "none" / "seed0", short)
+    queued: list = []
+    monkeypatch.setattr(gh_mujoco, "run_queue", lambda trials, jobs: queued.extend(trials))
+    # the 450k command with the 150k run's schedule and replay written out: the same run
+    same = gh_mujoco.overrides("AntDirection", 450_000, False, quick=False, extra=[
+        "updates_per_loop=1000", "eval_every=15000", "checkpoint_every=50000",
+        "replay_size=300000"])
+    assert gh_mujoco.run_all(tmp_path, ["AntDirection"], ["none"], 1, 1,
+                             {"AntDirection": same}) == 1
+    assert queued[0].resume and queued[0].overrides == ("total_steps=450000",)
+    # the bare 450k command would store 900k transitions and evaluate every 45k: another run
+    with pytest.raises(SystemExit, match=r"trained with other settings \(eval_every: 15000 in "
+                       r"the run, 45000 asked; checkpoint_every: .*replay_size: 300000"):
+        gh_mujoco.run_all(tmp_path, ["AntDirection"], ["none"], 1, 1, {
+            "AntDirection": gh_mujoco.overrides("AntDirection", 450_000, False, quick=False,
+                                                extra=["updates_per_loop=1000"])})
