@@ -188,7 +188,8 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
     out: dict = {"seeds": seeds, "strategies": list(strategies), "quick": quick,
                  "wall_clock_s": round(wall_s, 1), "overrides": settings, "envs": {}}
     for env in families:
-        dirs = find_run_dirs([root / env])
+        wanted = {f"seed{k}" for k in range(seeds)}  # seeds 0 .. --seeds - 1, as trained
+        dirs = [d for d in find_run_dirs([root / env]) if d.name in wanted]
         curves = load_curves(dirs)
         by = {s: [c for c in curves if c.label == s] for s in strategies}
         none_steps, none_mean, _ = aggregate(by["none"])

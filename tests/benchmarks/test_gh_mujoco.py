@@ -83,6 +83,7 @@ def test_summary_mean_over_the_run_and_its_margin_by_hand(tmp_path: Path):
     for seed, curve in enumerate(([0.0, 4.0, 4.0], [0.0, 6.0, 6.0])):  # over the run: 4, 6
         _fake_run(env / "air" / f"seed{seed}", "air", seed, curve,
                   velocity=[0.0, 0.5 + seed, 0.1])
+    _fake_run(env / "air" / "seed2", "air", 2, [0.0, 0.0, 0.0])  # beyond --seeds 2: left out
     res = gh_mujoco.summarise(tmp_path, ["HalfCheetahMultiObjective"], ["none", "air"], 2,
                               wall_s=1.0, quick=False, settings={})
     air = res["envs"]["HalfCheetahMultiObjective"]["air"]
