@@ -40,8 +40,10 @@ multipliers carry the gain: the same bounds with the thesis' initial multipliers
 near the old preset (vmpo_variants8_stoix_eps). They are a setting for budgets of ~1M env steps:
 η and α_μ come down from 10 only slowly at the multiplier learning rate, and InvertedPendulum-v5
 does not learn with them in the slow test's 80k env steps (it does with the thesis' initial
-values), so ``vmpo-invertedpendulum`` and, not measured with them yet, ``vmpo-halfcheetah`` keep
-:data:`CONTINUOUS`. On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
+values), so ``vmpo-invertedpendulum`` keeps :data:`CONTINUOUS`; so does ``vmpo-halfcheetah``,
+where they end lower (vmpo_variants10_halfcheetah_ref, 5 seeds × 1M: 1769 ± 241 against
+2323 ± 426 with the thesis' bounds; the std they hold at 0.69 falls to 0.57 under the thesis'
+bounds, which HalfCheetah gains from). On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
 ratio 0.56 to PPO); over 10 seeds the parity ratio is 0.96 (parity.json).
 """
 
