@@ -43,7 +43,10 @@ does not learn with them in the slow test's 80k env steps (it does with the thes
 values), so ``vmpo-invertedpendulum`` keeps :data:`CONTINUOUS`; so does ``vmpo-halfcheetah``,
 where they end lower (vmpo_variants10_halfcheetah_ref, 5 seeds × 1M: 1769 ± 241 against
 2323 ± 426 with the thesis' bounds; the std they hold at 0.69 falls to 0.57 under the thesis'
-bounds, which HalfCheetah gains from). On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
+bounds, which HalfCheetah gains from). ``vmpo-ant`` puts ``vmpo-hopper``'s settings on Ant-v5
+(a body that falls over, as Hopper's does) at 3M env steps, for Fig 5.1's replay ratios at the
+budget the Hopper run says is needed (ratio 4 crosses PPO's 500k return at ≈ 0.7M on Hopper);
+not run yet. On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
 ratio 0.56 to PPO); over 10 seeds the parity ratio is 0.96 (parity.json).
 """
 
@@ -99,6 +102,9 @@ _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
     "vmpo-halfcheetah": (CONTINUOUS, "HalfCheetah-v5", 1_000_000, 20_000,
                          ("small-budget schedule, normaliser / global std / clipping / separate "
                          "value torso")),
+    "vmpo-ant": (REFERENCE_MULTIPLIERS, "Ant-v5", 3_000_000, 100_000,
+                 ("vmpo-hopper's settings (Stoix's bounds and initial multipliers) on Ant, "
+                  "for Fig 5.1's replay ratios at the budget Hopper says is needed")),
     "vmpo-hopper-appb1": (APPB1, "Hopper-v5", 1_000_000, 20_000,
                           "thesis 003 appendix B.1's settings exactly"),
     # Discrete actions: a categorical policy with one KL bound (ε_αμ; Song et al. 2019)
