@@ -46,8 +46,8 @@ where they end lower (vmpo_variants10_halfcheetah_ref, 5 seeds × 1M: 1769 ± 24
 bounds, which HalfCheetah gains from). ``vmpo-ant`` puts ``vmpo-hopper``'s settings on Ant-v5
 (a body that falls over, as Hopper's does) at 3M env steps, for Fig 5.1's replay ratios at the
 budget the Hopper run says is needed (ratio 4 crosses PPO's 500k return at ≈ 0.7M on Hopper);
-not run yet. On the held-out seeds 5-9 the gain shrinks (parity_vmpo_hopper_seeds5to9:
-ratio 0.56 to PPO); over 10 seeds the parity ratio is 0.96 (parity.json).
+not run yet. On the ten seeds held out from the choice (5-14) the gain shrinks: 0.62 of taskrl
+PPO's final return (parity_vmpo_hopper_heldout; 0.85 over all 15 seeds, parity.json).
 """
 
 from __future__ import annotations
