@@ -45,8 +45,11 @@ where they end lower (vmpo_variants10_halfcheetah_ref, 5 seeds × 1M: 1769 ± 24
 2323 ± 426 with the thesis' bounds; the std they hold at 0.69 falls to 0.57 under the thesis'
 bounds, which HalfCheetah gains from). ``vmpo-ant`` puts ``vmpo-hopper``'s settings on Ant-v5
 (a body that falls over, as Hopper's does) at 3M env steps, for Fig 5.1's replay ratios at the
-budget the Hopper run says is needed (ratio 4 crosses PPO's 500k return at ≈ 0.7M on Hopper);
-not run yet. On the ten seeds held out from the choice (5-14) the gain shrinks: 0.62 of taskrl
+budget the Hopper run says is needed (ratio 4 crosses PPO's 500k return at ≈ 0.7M on Hopper).
+It does not learn Ant (vmpo_replay_ratio_ant, 3 seeds × 3M: both ratios end below the untrained
+policy's standing still; with the std held at 0.69 the control cost per step exceeds the alive
+bonus, and with ``init_std=0.3`` the mean policy still ends below standing at 1M:
+vmpo_variants11_ant_std). On the ten seeds held out from the choice (5-14) the gain shrinks: 0.62 of taskrl
 PPO's final return (parity_vmpo_hopper_heldout; 0.85 over all 15 seeds, parity.json).
 """
 
