@@ -121,10 +121,10 @@ def _budget(run_dir: Path) -> int:
     return int(yaml.safe_load((run_dir / "config.yaml").read_text())["total_steps"])
 
 
-def _finished(run_dir: Path) -> bool:
-    """The run's log reached its budget."""
+def _finished(run_dir: Path, budget: int) -> bool:
+    """The run's log reached ``budget`` (its ``_budget``)."""
     steps = [row.get("env_steps", 0) for row in read_metrics(run_dir)]
-    return bool(steps) and max(steps) >= _budget(run_dir)
+    return bool(steps) and max(steps) >= budget
 
 
 def check_same_settings(run_dir: Path, settings: list[str]) -> None:
@@ -156,10 +156,10 @@ def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, 
                 if not (run_dir / "config.yaml").exists():
                     trials.append(train_command(f"{prefix}-{strategy}", seed, settings[env],
                                                 run_dir))
-                elif _budget(run_dir) < steps:
+                elif (budget := _budget(run_dir)) < steps:
                     check_same_settings(run_dir, settings[env])
                     trials.append(resume_command(run_dir, total_steps=steps))
-                elif not _finished(run_dir):  # interrupted: `taskrl resume` continues exactly
+                elif not _finished(run_dir, budget):  # interrupted: `taskrl resume` continues exactly
                     # from its newest checkpoint (from scratch if it has none); never redone
                     trials.append(resume_command(run_dir))
     run_queue(trials, jobs)
@@ -187,8 +187,8 @@ def summarise(root: Path, families: list[str], strategies: list[str], seeds: int
               quick: bool, settings: dict[str, list[str]]) -> dict:
     out: dict = {"seeds": seeds, "strategies": list(strategies), "quick": quick,
                  "wall_clock_s": round(wall_s, 1), "overrides": settings, "envs": {}}
+    wanted = {f"seed{k}" for k in range(seeds)}  # seeds 0 .. --seeds - 1, as trained
     for env in families:
-        wanted = {f"seed{k}" for k in range(seeds)}  # seeds 0 .. --seeds - 1, as trained
         dirs = [d for d in find_run_dirs([root / env]) if d.name in wanted]
         curves = load_curves(dirs)
         by = {s: [c for c in curves if c.label == s] for s in strategies}
