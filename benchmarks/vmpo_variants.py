@@ -102,12 +102,12 @@ def summarise_run(run_dir: Path) -> dict[str, Any]:
 
 
 def summarise(root: Path, variants: dict[str, list[str]], steps: int,
-              seeds: int) -> dict[str, Any]:
-    """Each variant over seeds 0 … ``seeds`` − 1 (a variant's dir may hold more, e.g. a control
-    linked in from a 10-seed run: the rows compare the same seeds)."""
+              seeds: int, first_seed: int = 0) -> dict[str, Any]:
+    """Each variant over seeds ``first_seed`` … ``first_seed + seeds`` − 1 (a variant's dir may
+    hold more, e.g. a control linked in from a 10-seed run: the rows compare the same seeds)."""
     out = {}
     for name, extra in variants.items():
-        dirs = [root / name / f"seed{k}" for k in range(seeds)]
+        dirs = [root / name / f"seed{k}" for k in range(first_seed, first_seed + seeds)]
         runs = [summarise_run(d) for d in dirs
                 if (d / "config.yaml").exists() and read_metrics(d)
                 and read_metrics(d)[-1]["env_steps"] >= steps]
@@ -153,7 +153,9 @@ def markdown(res: dict[str, Any]) -> str:
                      num(v["policy_std"]),
                      " → ".join(num(x, ".3g") for x in m["alpha_sigma"]),
                      " → ".join(num(x, ".3g") for x in m["eta"])])
-    head = (f"{res['preset']}, {res['total_steps']} env steps, evaluations every "
+    seeds = res.get("seeds")
+    which = f"seeds {seeds[0]}-{seeds[-1]}, " if seeds else ""
+    head = (f"{res['preset']}, {which}{res['total_steps']} env steps, evaluations every "
             f"{res['eval_every']}; learner means after the first 10 % of training; "
             f"multipliers at 10 / 50 / 100 %. `{res['command']}`, {res['date']}, "
             f"wall-clock {res['wall_clock_s'] / 60:.1f} min.\n\n")
@@ -169,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=1_000_000)
     p.add_argument("--eval-every", type=int, default=100_000)
     p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="seeds first-seed … first-seed + seeds − 1 (held-out seeds for a check)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--variant", action="append", default=[], metavar="NAME=k=v,...")
     p.add_argument("--root", default="runs/bench-vmpo_variants")
@@ -179,7 +183,10 @@ def main(argv: list[str] | None = None) -> None:
     root = Path(args.root)
     base = run_settings(args.steps, args.eval_every)
     trials = []
-    for seed in range(args.seeds):  # seed-major: an interrupted invocation stays comparable
+    if args.first_seed < 0:
+        raise SystemExit(f"--first-seed {args.first_seed}: give a seed ≥ 0")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    for seed in seeds:  # seed-major: an interrupted invocation stays comparable
         for name, extra in variants.items():
             run_dir = root / name / f"seed{seed}"
             if needs_steps(run_dir, args.steps):
@@ -190,9 +197,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{len(trials)} runs to train, {args.jobs} at a time", flush=True)
     run_queue(trials, args.jobs)
     res = {"preset": args.preset, "total_steps": args.steps, "eval_every": args.eval_every,
+           "seeds": list(seeds),
            "command": command_line(), "date": time.strftime("%Y-%m-%d"),
            "wall_clock_s": round(time.time() - t0, 1),
-           "variants": summarise(root, variants, args.steps, args.seeds)}
+           "variants": summarise(root, variants, args.steps, args.seeds, args.first_seed)}
     previous = previous_results(args.name, Path(args.out_dir) if args.out_dir else RESULTS_DIR)
     if not trials and previous:  # a new summary of the runs an earlier invocation trained
         res["wall_clock_s"] = previous["wall_clock_s"]

@@ -47,3 +47,15 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     assert again["variants"]["gae"]["final_returns"] == res["variants"]["gae"]["final_returns"][:1]
     assert again["wall_clock_s"] == res["wall_clock_s"]
     assert again["summary_of_runs_made_by"]["command"] == res["meta"]["command"]
+    # A later seed range on its own (held-out seeds): only seed 1 counts
+    vv.main([*argv[:7], "1", "--first-seed", "1", *argv[8:]])
+    late = json.loads((tmp_path / "out" / "tiny.json").read_text())
+    assert late["seeds"] == [1]
+    assert late["variants"]["gae"]["final_returns"] == res["variants"]["gae"]["final_returns"][1:]
+
+
+def test_negative_first_seed_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="--first-seed -1: give a seed ≥ 0"):
+        vv.main(["--first-seed", "-1", "--root", str(tmp_path / "runs"),
+                 "--out-dir", str(tmp_path / "out")])
+    assert not (tmp_path / "runs").exists()
