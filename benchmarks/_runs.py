@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,27 @@ def resume_command(run_dir: Path, total_steps: int | None = None) -> Trial:
     """A ``taskrl resume RUN_DIR [total_steps=N]`` trial."""
     extra = () if total_steps is None else (f"total_steps={total_steps}",)
     return Trial(run_dir=Path(run_dir), resume=True, overrides=extra)
+
+
+def check_same_settings(run_dir: Path, settings: Sequence[str], script: str, flag: str) -> None:
+    """A run trained on to a larger budget must be the run that ``settings`` make from scratch
+    (its preset and seed with ``settings`` applied, ``total_steps`` aside), so the extended run
+    is the one the documented command trains; otherwise a one-line error from ``script`` naming
+    the fields that differ and the ``flag`` that sets them."""
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+    from taskrl.run import load_config
+
+    config = load_config(run_dir)
+    wanted = apply_overrides(get_preset(config.preset), [
+        f"seed={config.seed}", f"total_steps={config.total_steps}",
+        *(kv for kv in settings if not kv.startswith("total_steps="))])
+    differ = [f"{f.name}: {getattr(config, f.name)!r} in the run, {getattr(wanted, f.name)!r} "
+              "asked" for f in fields(config) if getattr(config, f.name) != getattr(wanted, f.name)]
+    if differ:
+        raise SystemExit(f"{script}: {run_dir} was trained with other settings "
+                         f"({'; '.join(differ)}); pass the same {flag} values to train it on, "
+                         "or use another --root")
 
 
 def needs_steps(run_dir: Path, steps: int) -> bool:

@@ -60,20 +60,18 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-from taskrl.config import apply_overrides
 from taskrl.report import aggregate, find_run_dirs, load_curves, write_report
 from taskrl.report.stats import margin_in_se
-from taskrl.run import load_config, read_metrics
+from taskrl.run import read_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR as RESULTS
 from _results import Recorder, made_by, md_table, previous_results
-from _runs import resume_command, run_queue, train_command
+from _runs import check_same_settings, resume_command, run_queue, train_command
 
 STRATEGIES = ("none", "random", "her", "advantage", "air")
 DEFAULT_STRATEGIES = ("none", "random", "advantage", "air")
@@ -127,19 +125,6 @@ def _finished(run_dir: Path, budget: int) -> bool:
     return bool(steps) and max(steps) >= budget
 
 
-def check_same_settings(run_dir: Path, settings: list[str]) -> None:
-    """A run trained on to a larger budget must have been made with ``settings`` (all but
-    ``total_steps``), so the extended run is the one the documented command trains from
-    scratch; otherwise a one-line error naming the fields that differ."""
-    config = load_config(run_dir)
-    wanted = apply_overrides(config, [kv for kv in settings if not kv.startswith("total_steps=")])
-    differ = [f"{f.name}: {getattr(config, f.name)!r} in the run, {getattr(wanted, f.name)!r} "
-              "asked" for f in fields(config) if getattr(config, f.name) != getattr(wanted, f.name)]
-    if differ:
-        raise SystemExit(f"gh_mujoco: {run_dir} was trained with other settings ({'; '.join(differ)})"
-                         "; pass the same --set values to train it on, or use another --root")
-
-
 def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, jobs: int,
             settings: dict[str, list[str]]) -> int:
     """Train (or resume) every run not finished under ``root``; a run made for a smaller
@@ -157,7 +142,7 @@ def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, 
                     trials.append(train_command(f"{prefix}-{strategy}", seed, settings[env],
                                                 run_dir))
                 elif (budget := _budget(run_dir)) < steps:
-                    check_same_settings(run_dir, settings[env])
+                    check_same_settings(run_dir, settings[env], "gh_mujoco", "--set")
                     trials.append(resume_command(run_dir, total_steps=steps))
                 elif not _finished(run_dir, budget):  # interrupted: `taskrl resume` continues exactly
                     # from its newest checkpoint (from scratch if it has none); never redone

@@ -3,7 +3,8 @@ language instructions, and with rewards only (Fig 5.3's arms), the same learner 
 
 Every arm (``--modes``) trains ``--seeds`` seeds of ``ml1-<--task>-<mode>[<--suffix>]`` for
 ``--steps`` env steps (agent steps) as ordinary run dirs ``ROOT/<mode>/seedK`` on the local sweep
-backend (finished runs reused, unfinished ones resumed); ``--extra key=value`` applies to every
+backend (finished runs reused, unfinished ones resumed, runs made with the same settings for a
+smaller ``--steps`` trained on to it); ``--extra key=value`` applies to every
 run (the learner settings all arms share). Each evaluation (``eval_every``) plays the fixed
 evaluation set on the train goals and on the *test* goals (ML1's 50 goals that training never
 sees) with the stochastic policy, 3 trials per episode. Per arm:
@@ -39,7 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _results import RESULTS_DIR, Recorder, md_table
-from _runs import needs_steps, resume_command, run_queue, train_command
+from _runs import check_same_settings, needs_steps, resume_command, run_queue, train_command
 
 from taskrl.report.stats import mean_band, mean_ci
 from taskrl.run import read_metrics
@@ -127,8 +128,9 @@ def main(argv: list[str] | None = None) -> None:
         for mode in modes:
             d = root / mode / f"seed{s}"
             dirs.setdefault(mode, []).append(d)
-            if needs_steps(d, args.steps):
-                todo.append(resume_command(d))
+            if needs_steps(d, args.steps):  # unfinished, or made for a smaller --steps
+                check_same_settings(d, overrides, "ml1_instructions", "--extra")
+                todo.append(resume_command(d, total_steps=args.steps))
             elif not (d / "checkpoints").exists():
                 todo.append(train_command(f"ml1-{args.task}-{mode}{args.suffix}", s, overrides, d))
     finished = run_queue(todo, args.jobs)

@@ -8,7 +8,17 @@ the ``-quick`` Meta-World schedule of :mod:`taskrl.presets.instructions_fig5_3` 
 layers, d_model 64, memory 64, segment 32, 20 envs, batch 32, T_target 10, lr 3e-4, replay
 ratio 4, tanh mean, observation LayerNorm, PopArt, 3 trials per episode, action repeat 2), 3M
 env steps, evaluation every 100k on the train and test goals (10 episodes each). ``-gru``: the
-same with a GRU core of width 128 (a cheaper memory)."""
+same with a GRU core of width 128 (a cheaper memory).
+
+``-gym-learner``: the V-MPO settings that learn on Gym (``GYM_LEARNER``, from ``vmpo-hopper``'s
+:data:`~taskrl.presets.vmpo_gym.REFERENCE_MULTIPLIERS`): a second Adam for the multipliers at
+1e-2, one learned std per action dimension, gradient-norm clipping at 0.5, and Stoix's bounds and
+initial multipliers (ε_η 0.05; ε_μ 0.05, ε_Σ 5e-4 per action dimension; η, α_μ from 10, α_Σ from
+500). The plain presets keep thesis 003's bounds (the ``-quick`` schedule): on reach-v3 at 500k
+env steps both learn alike (test-goal success 0.4-0.6 in every arm, 1 seed per arm;
+``results/ml1_reach_check_*.json``), so the thesis' settings stay the default here. The Gym-only
+options (observation normaliser, separate value torso) stay off in both: the GTrXL core has the
+observation LayerNorm and one torso."""
 
 from __future__ import annotations
 
@@ -16,9 +26,20 @@ from dataclasses import replace
 
 from taskrl.config import VMPOConfig
 from taskrl.presets.instructions_fig5_3 import QUICK
+from taskrl.presets.vmpo_gym import REFERENCE_MULTIPLIERS
+
+GYM_LEARNER_FIELDS = ("multiplier_lr", "state_dependent_std", "max_grad_norm", "per_dim_kl",
+                      "eps_eta", "eps_alpha_mu", "eps_alpha_sigma", "eta_init", "alpha_mu_init",
+                      "alpha_sigma_init")
+GYM_LEARNER = {f: getattr(REFERENCE_MULTIPLIERS, f) for f in GYM_LEARNER_FIELDS}
+"""``vmpo-hopper``'s learner settings that carry over to a GTrXL core (module docstring)."""
 
 ML1 = replace(QUICK, total_steps=3_000_000, eval_every=100_000, checkpoint_every=100_000,
               eval_episodes=10)
+"""The ``-quick`` Meta-World schedule with thesis 003 appendix C's bounds and one Adam."""
+
+ML1_GYM_LEARNER = replace(ML1, **GYM_LEARNER)
+""":data:`ML1` with the V-MPO settings that learn on Gym (the ``-gym-learner`` presets)."""
 
 #: preset task key → Meta-World class
 CLASSES = {"reach": "reach-v3", "push": "push-v3", "pick-place": "pick-place-v3"}
@@ -36,4 +57,7 @@ def presets() -> dict[str, tuple[VMPOConfig, str]]:
                               f"{cfg.total_steps:.0e} env steps"))
             gru = replace(cfg, preset=f"{name}-gru", core="gru", d_model=128)
             out[f"{name}-gru"] = (gru, f"ML1 {cls} with {what}; GRU core (128)")
+            gym = replace(ML1_GYM_LEARNER, preset=f"{name}-gym-learner", env=cfg.env)
+            out[f"{name}-gym-learner"] = (gym, (f"ML1 {cls} with {what}; small GTrXL with "
+                                               "vmpo-hopper's learner settings"))
     return out

@@ -65,3 +65,41 @@ def test_steady_cost_comes_from_the_last_two_checkpoints_times(tmp_path: Path) -
         os.utime(f, (t, t))
     # 60 s for the last 20 000 env steps: 3000 s per million
     assert ml1.steady_seconds_per_million(tmp_path / "run") == pytest.approx(3000.0)
+
+
+class _Queued(Exception):
+    """Raised by the stand-in queue: the test checks what would train, not the training."""
+
+
+def _short_run(d: Path, overrides: list[str]) -> None:
+    """A run dir as ``taskrl train ml1-reach-rewards`` leaves it after a 500k budget."""
+    import yaml
+
+    from taskrl.config import apply_overrides
+    from taskrl.presets import get_preset
+    (d / "checkpoints").mkdir(parents=True)
+    config = apply_overrides(get_preset("ml1-reach-rewards"), ["seed=0", *overrides])
+    (d / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    (d / "metrics.jsonl").write_text(json.dumps({"env_steps": 500_480}) + "\n")
+
+
+def test_a_run_made_for_fewer_steps_trains_on_only_with_the_same_settings(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _short_run(tmp_path / "rewards" / "seed0", ["total_steps=500000", "eval_every=100000",
+                                                "checkpoint_every=100000", "max_grad_norm=1.0"])
+    queued: list = []
+
+    def queue(trials, jobs):
+        queued.extend(trials)
+        raise _Queued
+
+    monkeypatch.setattr(ml1, "run_queue", queue)
+    argv = ["--modes", "rewards", "--seeds", "1", "--steps", "1000000", "--probe-episodes", "0",
+            "--root", str(tmp_path), "--out-dir", str(tmp_path / "out")]
+    with pytest.raises(_Queued):
+        ml1.main([*argv, "--extra", "max_grad_norm=1.0"])
+    assert queued[0].resume and queued[0].overrides == ("total_steps=1000000",)
+    # without the --extra the run was made with, training it on would mix two settings
+    with pytest.raises(SystemExit, match=r"ml1_instructions: .* was trained with other settings "
+                       r"\(max_grad_norm: 1\.0 in the run, 0\.5 asked\); pass the same --extra"):
+        ml1.main(argv)

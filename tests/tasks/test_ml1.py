@@ -61,6 +61,25 @@ def test_ml1_presets_cover_every_mode_and_a_gru_variant():
         cfg.validate()
 
 
+def test_ml1_presets_keep_the_thesis_bounds_and_offer_the_gym_learner():
+    from taskrl.presets import PRESETS
+    from taskrl.presets.instructions_fig5_3 import QUICK
+
+    hopper = PRESETS["vmpo-hopper"][0]
+    for mode in ("demo", "language", "rewards"):
+        thesis = PRESETS[f"ml1-reach-{mode}"][0]
+        cfg = PRESETS[f"ml1-reach-{mode}-gym-learner"][0]
+        assert thesis.env == cfg.env and thesis.core == cfg.core == "gtrxl"
+        for field in ("multiplier_lr", "state_dependent_std", "max_grad_norm", "per_dim_kl",
+                      "eps_eta", "eps_alpha_mu", "eps_alpha_sigma", "eta_init",
+                      "alpha_mu_init", "alpha_sigma_init"):
+            assert getattr(cfg, field) == getattr(hopper, field), field
+            assert getattr(thesis, field) == getattr(QUICK, field), field
+        assert (cfg.eps_alpha_sigma, cfg.alpha_sigma_init) == (5e-4, 500.0)
+        assert (thesis.eps_alpha_sigma, thesis.multiplier_lr) == (1e-5, None)
+        cfg.validate()
+
+
 @pytest.mark.slow
 def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
     import taskrl
