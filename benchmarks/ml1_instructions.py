@@ -16,7 +16,9 @@ sees) with the stochastic policy, 3 trials per episode. Per arm:
 
 and ``success_ratio_demo_vs_rewards`` / ``success_ratio_language_vs_rewards``: the final mean test
 success of the arm over rewards-only's (denominator floored at 0.01). The thesis' claim holds
-here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``goal_probe`` per arm
+here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``--modes`` may add
+``goal-visible`` (``ml1-<task>-goal-visible``: rewards only with the goal in every trial's
+observation), the bound on what an instruction can add at the budget. ``goal_probe`` per arm
 (``--probe-episodes``): the held-out R² of the hidden goal decoded from each seed's core features
 at every trial start (:mod:`taskrl.analysis.goal_probe`), beside an untrained network's; and
 ``wall_clock_s_per_million_env_steps``, the mean wall clock of the runs this invocation trained

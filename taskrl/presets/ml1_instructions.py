@@ -18,7 +18,12 @@ initial multipliers (ε_η 0.05; ε_μ 0.05, ε_Σ 5e-4 per action dimension; η
 env steps both learn alike (test-goal success 0.4-0.6 in every arm, 1 seed per arm;
 ``results/ml1_reach_check_*.json``), so the thesis' settings stay the default here. The Gym-only
 options (observation normaliser, separate value torso) stay off in both: the GTrXL core has the
-observation LayerNorm and one torso."""
+observation LayerNorm and one torso.
+
+``ml1-<class>-goal-visible`` is rewards only with the goal left in every trial's observation
+(Meta-World's goal-observable task; not in the thesis): the same learner on the same goals with
+nothing to infer, so it bounds what an instruction can add at the budget, and tells a learner
+that cannot reach the goals from a memory that does not find them."""
 
 from __future__ import annotations
 
@@ -60,4 +65,8 @@ def presets() -> dict[str, tuple[VMPOConfig, str]]:
             gym = replace(ML1_GYM_LEARNER, preset=f"{name}-gym-learner", env=cfg.env)
             out[f"{name}-gym-learner"] = (gym, (f"ML1 {cls} with {what}; small GTrXL with "
                                                "vmpo-hopper's learner settings"))
+        visible = replace(ML1, preset=f"ml1-{key}-goal-visible",
+                          env=f"ML1:task={cls},mode=rewards,n_trials=3,trial_show_goal=true")
+        out[visible.preset] = (visible, (f"ML1 {cls}, rewards only with the goal in every trial's "
+                                         "observation: the upper bound of the comparison"))
     return out

@@ -103,7 +103,7 @@ def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
     assert min(out.result["goal_std"]) > 0  # the test goals differ
 
 
-@pytest.mark.parametrize("mode", ["demo", "language", "rewards"])
+@pytest.mark.parametrize("mode", ["demo", "language", "rewards", "rewards,trial_show_goal=true"])
 def test_ml1_envs_pass_gymnasiums_env_checker(mode):
     import warnings
 
@@ -114,3 +114,34 @@ def test_ml1_envs_pass_gymnasiums_env_checker(mode):
         warnings.simplefilter("ignore")
         check_env(env.unwrapped, skip_render_check=True)
     env.close()
+
+
+def test_trial_show_goal_keeps_the_goal_in_the_trial_observation():
+    hidden = make_env("ML1:task=reach-v3,mode=rewards").unwrapped
+    shown = make_env("ML1:task=reach-v3,mode=rewards,trial_show_goal=true").unwrapped
+    goal_slice = slice(36, 39)  # Meta-World v3: the goal position's entries
+    for env in (hidden, shown):
+        env.reset(seed=5, options={"task_name": "reach-v3", "task_index": 7})
+    obs_h, obs_s = hidden._observation(), shown._observation()
+    assert np.all(obs_h[goal_slice] == 0.0)
+    np.testing.assert_allclose(obs_s[goal_slice], shown._goal, atol=1e-6)
+    # everything else is the same task, step for step
+    keep = np.ones(obs_h.shape, bool)
+    keep[goal_slice] = False
+    np.testing.assert_allclose(obs_h[keep], obs_s[keep], atol=1e-6)
+    a = np.full(4, 0.3, np.float32)
+    (oh, rh, *_), (os_, rs, *_) = hidden.step(a), shown.step(a)
+    assert rh == pytest.approx(rs) and np.allclose(oh[keep], os_[keep], atol=1e-6)
+    np.testing.assert_allclose(os_[goal_slice], shown._goal, atol=1e-6)
+    hidden.close()
+    shown.close()
+
+
+def test_the_goal_visible_preset_is_rewards_only_with_the_goal_shown():
+    from taskrl.presets import PRESETS
+
+    cfg = PRESETS["ml1-reach-goal-visible"][0]
+    base = PRESETS["ml1-reach-rewards"][0]
+    assert cfg.env == "ML1:task=reach-v3,mode=rewards,n_trials=3,trial_show_goal=true"
+    assert {f: v for f, v in cfg.to_dict().items() if f not in ("env", "preset")} == {
+        f: v for f, v in base.to_dict().items() if f not in ("env", "preset")}

@@ -77,7 +77,11 @@ from gymnasium import spaces
 
 from taskrl.errors import TaskRLError
 from taskrl.tasks.base import TaskStructure
-from taskrl.tasks.metaworld.benchmark import MetaWorldBenchmark, load_benchmark
+from taskrl.tasks.metaworld.benchmark import (
+    MetaWorldBenchmark,
+    goal_observable_task,
+    load_benchmark,
+)
 from taskrl.tasks.metaworld.demos import Demo, run_demo, scripted_policy
 
 __all__ = ["MODES", "InstructionEpisodeEnv"]
@@ -103,6 +107,9 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         demo_max_steps: demonstration length cap in env steps (None: ``max_path_length``).
         demo_stop_on_success: end the demonstration at its first success.
         demo_show_goal: keep the goal entries in the shown frames (not the thesis's default).
+        trial_show_goal: keep the goal entries in the trials' observations (Meta-World's
+            goal-observable task): not in the thesis, an upper bound for the comparison, the
+            same task with nothing left to infer (``ml1-<class>-goal-visible``).
         demo_retries: rejected demonstrations per class before the class is skipped.
         time_feature: ``"trial"`` (§5.2) | ``"episode"`` (§5.2.2 ablation).
         prev_action: append the previous action (§5.2.2 ablation).
@@ -133,6 +140,7 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         demo_max_steps: int | None = None,
         demo_stop_on_success: bool = True,
         demo_show_goal: bool = False,
+        trial_show_goal: bool = False,
         demo_retries: int = 5,
         time_feature: Literal["trial", "episode"] = "trial",
         prev_action: bool = False,
@@ -175,6 +183,7 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.demo_max_steps = demo_max_steps
         self.demo_stop_on_success = bool(demo_stop_on_success)
         self.demo_show_goal = bool(demo_show_goal)
+        self.trial_show_goal = bool(trial_show_goal)
         self.demo_retries = int(demo_retries)
         self.time_feature = time_feature
         self.use_prev_action = bool(prev_action)
@@ -267,6 +276,11 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _task(self) -> Any:
         assert self._task_name is not None
         return self.bench.tasks[self._split_key][self._task_name][self._task_index]
+
+    @property
+    def _played_task(self) -> Any:
+        """The task the trials play: :attr:`_task`, goal-observable with ``trial_show_goal``."""
+        return goal_observable_task(self._task) if self.trial_show_goal else self._task
 
     @property
     def _split_key(self) -> str:
@@ -451,7 +465,7 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._clear_episode()
         rejected = self._sample_task(options)
         env = self._trial_env
-        env.set_task(self._task)
+        env.set_task(self._played_task)
         env.reset()
         self._goal = np.array(env._get_pos_goal(), np.float64)
         if self.mode == "rewards":
@@ -567,7 +581,7 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._task_name = state["task_name"]
         self._task_index = int(state["task_index"])
         env = self._trial_env
-        env.set_task(self._task)
+        env.set_task(self._played_task)
         env.reset()
         self._phase = state["phase"]
         dim = int(state["item_dim"])  # 0 in rewards mode (no instruction items)
