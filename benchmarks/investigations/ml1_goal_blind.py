@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--task", default="reach-v3")
     p.add_argument("--benchmark-seed", type=int, default=0)
     p.add_argument("--name", default="ml1_reach_goal_blind")
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args(argv)
     t0 = time.time()
     bench = load_benchmark("ML1", args.benchmark_seed, args.task)
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> None:
           "one trial each; test-goal std per axis "
           + " / ".join(f"{s:.3f}" for s in res["test_goal_std"]) + ".\n\n"
           + md_table(["policy", "trial success on the test goals"], rows))
-    write_results(args.name, res, md, out_dir=RESULTS_DIR)
+    write_results(args.name, res, md, out_dir=args.out_dir)
     print(md)
 
 
