@@ -101,5 +101,5 @@ def test_a_run_made_for_fewer_steps_trains_on_only_with_the_same_settings(
     assert queued[0].resume and queued[0].overrides == ("total_steps=1000000",)
     # without the --extra the run was made with, training it on would mix two settings
     with pytest.raises(SystemExit, match=r"ml1_instructions: .* was trained with other settings "
-                       r"\(max_grad_norm: 1\.0 in the run, 0\.5 asked\); pass the same --extra"):
+                       r"\(max_grad_norm: 1\.0 in the run, None asked\); pass the same --extra"):
         ml1.main(argv)
