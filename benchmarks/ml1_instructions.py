@@ -12,7 +12,8 @@ sees) with the stochastic policy, 3 trials per episode. Per arm:
 - ``test_success``: the average trial success on the test goals at every evaluation, mean over
   seeds with a 95 % percentile-bootstrap band (:func:`taskrl.report.stats.mean_band`);
 - ``final_test_success``: the last evaluation's, per seed, mean and interval; the same for the
-  train goals;
+  train goals; ``final_test_success_per_trial``: the last test evaluation by trial index (trial
+  0 follows the instruction phase, a later one follows one only after a failed trial);
 
 and ``success_ratio_demo_vs_rewards`` / ``success_ratio_language_vs_rewards``: the final mean test
 success of the arm over rewards-only's (denominator floored at 0.01). The thesis' claim holds
@@ -68,7 +69,24 @@ def summarise_arm(run_dirs: list[Path]) -> dict[str, Any]:
         finals = [eval_curve(d, key)[1][-1] for d in run_dirs]
         m, lo, hi = mean_ci(finals)
         out[name] = {"mean": m, "ci95": [lo, hi], "per_seed": finals}
+    out["final_test_success_per_trial"] = final_per_trial(run_dirs)
     return out
+
+
+def final_per_trial(run_dirs: list[Path]) -> dict[str, Any]:
+    """Each seed's last test evaluation split by trial index (``eval/test/success/trial_<i>``):
+    per seed, and the mean over seeds per trial. Trial 0 follows the instruction phase; a
+    later trial follows one only after a failure (thesis 003 §4.2), so the split shows whether
+    an arm's success comes from the instruction or from the trials' own feedback."""
+    per_seed = []
+    for d in run_dirs:
+        rows = [r for r in read_metrics(d) if TEST_KEY in r]
+        last = rows[-1] if rows else {}
+        n = sum(1 for k in last if k.startswith(f"{TEST_KEY}/trial_"))
+        per_seed.append([float(last[f"{TEST_KEY}/trial_{i}"]) for i in range(n)])
+    n = min((len(s) for s in per_seed), default=0)
+    return {"per_seed": per_seed,
+            "mean": [float(np.mean([s[i] for s in per_seed])) for i in range(n)]}
 
 
 def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
@@ -163,12 +181,15 @@ def main(argv: list[str] | None = None) -> None:
         probe = a.get("goal_probe")
         r2 = "—" if probe is None else (f"{probe['r2_mean'][0]:.2f} (untrained "
                                         f"{probe['r2_untrained_mean'][0]:.2f})")
+        by_trial = " / ".join(f"{x:.2f}" for x in a["final_test_success_per_trial"]["mean"])
         rows.append([mode, a["seeds"], f"{t['mean']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}]",
-                     f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}", r2])
+                     by_trial or "—", f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}",
+                     r2])
     lines = [(f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
              "trial success of the stochastic policy at the last evaluation (95 % bootstrap "
              "interval over seeds)."), "",
-             md_table(["arm", "seeds", "test-goal success", "train-goal success",
+             md_table(["arm", "seeds", "test-goal success", "test-goal success by trial",
+                       "train-goal success",
                        "ratio vs rewards-only", "goal R² at trial 0"], rows)]
     wall, steady = (res["wall_clock_s_per_million_env_steps"],
                     res["steady_s_per_million_env_steps"])

@@ -39,6 +39,22 @@ def test_arm_summary_and_ratio_by_hand(tmp_path: Path) -> None:
     assert ml1.success_ratio(0.5, 0.25) == pytest.approx(2.0)
 
 
+def test_final_success_by_trial_reads_each_seeds_last_test_evaluation(tmp_path: Path) -> None:
+    rows = [{"env_steps": 0, "eval/test/success": 0.0, "eval/test/success/trial_0": 0.0,
+             "eval/test/success/trial_1": 0.0},
+            {"env_steps": 50, "train/loss": 1.0},  # a learner row between evaluations
+            {"env_steps": 100, "eval/test/success": 0.5, "eval/test/success/trial_0": 0.8,
+             "eval/test/success/trial_1": 0.2}]
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d, last in ((a, rows), (b, [{**rows[2], "eval/test/success/trial_0": 0.4,
+                                     "eval/test/success/trial_1": 0.6}])):
+        d.mkdir()
+        (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in last))
+    split = ml1.final_per_trial([a, b])
+    assert split["per_seed"] == [[0.8, 0.2], [0.4, 0.6]]
+    assert split["mean"] == pytest.approx([0.6, 0.4])
+
+
 @pytest.mark.slow
 def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     argv = ["--task", "reach", "--modes", "demo,rewards", "--suffix=-gru", "--steps", "640",
@@ -52,6 +68,7 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     assert res["arms"]["demo"]["curve_steps"][-1] >= 640
     probe = res["arms"]["rewards"]["goal_probe"]
     assert len(probe["r2_mean"]) == 3 and len(probe["per_seed"]) == 1  # 3 trial starts
+    assert len(res["arms"]["demo"]["final_test_success_per_trial"]["mean"]) == 3
     assert res["wall_clock_s_per_million_env_steps"] > 0
 
 
