@@ -333,6 +333,16 @@ class GTrXL(nn.Module):
     1.11x the loop's time on XLA:CPU (benchmarks/results/gtrxl_throughput.json,
     ``scan_over_loop_paired_median``)."""
 
+    @property
+    def context_length(self) -> int:
+        """How far back an output can see: ``num_layers × memory_len`` steps. Each layer's
+        step ``t`` attends to its input at ``t − M … t`` (the sliding window above), so the
+        output at ``t`` depends on the network's input at ``t − L·M`` and on nothing earlier
+        (tested). An instruction shown more than this many steps before a trial step cannot
+        reach that step's action (thesis 003's App. C model: 6 × 64 = 384 steps; the small
+        ``-quick`` / ML1 core: 2 × 64 = 128, about half a 250-step Meta-World trial)."""
+        return self.num_layers * self.memory_len
+
     def initial_memory(self, batch: int) -> tuple[jax.Array, jax.Array]:
         """Empty memory: ``(zeros (L, B, M, D), all-False (B, M))``. Needs no params."""
         shape = (self.num_layers, batch, self.memory_len, self.d_model)

@@ -237,6 +237,27 @@ def test_memory_is_used_without_resets(net):
     assert float(jnp.abs(a - b).max()) > 1e-2
 
 
+def test_output_sees_exactly_context_length_steps_back(net):
+    """An input at step 0 reaches the outputs up to step L·M and none after (no resets)."""
+    model, horizon = net["model"], net["model"].context_length
+    assert horizon == CFG["num_layers"] * M
+    n = horizon + 4
+    x = jnp.asarray(np.random.default_rng(3).normal(size=(B, n, D_IN)), jnp.float32)
+    x2 = x.at[:, 0].add(jax.random.normal(jax.random.key(13), (B, D_IN)))
+    no_resets = jnp.zeros((B,), bool)
+
+    def outputs(inputs):
+        mem, valid, outs = net["mem0"], net["valid0"], []
+        for t in range(n):
+            o, mem, valid = net["step"](net["params"], inputs[:, t], mem, valid, no_resets)
+            outs.append(o)
+        return jnp.stack(outs, axis=1)
+
+    a, b = outputs(x), outputs(x2)
+    assert float(changed(a[:, : horizon + 1], b[:, : horizon + 1])) > 1e-6
+    np.testing.assert_array_equal(a[:, horizon + 1 :], b[:, horizon + 1 :])
+
+
 def test_gradients_reach_params_but_not_memory(net):
     model, params = net["model"], net["params"]
     x, resets = net["x"][:, :T], net["resets"][:, :T]
