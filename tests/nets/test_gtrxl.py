@@ -239,7 +239,7 @@ def test_memory_is_used_without_resets(net):
 
 def test_output_sees_exactly_context_length_steps_back(net):
     """An input at step 0 reaches the outputs up to step L·M and none after (no resets)."""
-    model, horizon = net["model"], net["model"].context_length
+    horizon = net["model"].context_length
     assert horizon == CFG["num_layers"] * M
     n = horizon + 4
     x = jnp.asarray(np.random.default_rng(3).normal(size=(B, n, D_IN)), jnp.float32)
