@@ -50,7 +50,10 @@ It does not learn Ant (vmpo_replay_ratio_ant, 3 seeds × 3M: both ratios end bel
 policy's standing still; with the std held at 0.69 the control cost per step exceeds the alive
 bonus, and with ``init_std=0.3`` the mean policy still ends below standing at 1M:
 vmpo_variants11_ant_std). On the ten seeds held out from the choice (5-14) the gain shrinks: 0.62 of taskrl
-PPO's final return (parity_vmpo_hopper_heldout; 0.85 over all 15 seeds, parity.json).
+PPO's final return (parity_vmpo_hopper_heldout; 0.85 over all 15 seeds, parity.json). On those
+seeds a faster multiplier Adam (3e-2), 16x the learner steps per env step, a tanh-squashed mean
+and a fixed std of 0.3 do not close it (vmpo_variants13-15): the runs that learn reach PPO's
+return, and the gap is the share of seeds whose final policies fall early (hopper_gaits_vmpo13).
 """
 
 from __future__ import annotations
