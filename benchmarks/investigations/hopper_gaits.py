@@ -24,8 +24,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import RESULTS_DIR, Recorder, md_table
 
-EVAL_SEED = 10_000_000
-"""Reset seed of evaluation episode k is EVAL_SEED + k (taskrl's evaluation)."""
+from taskrl.rollout.episodes import EVAL_SEED  # evaluation episode k resets with EVAL_SEED + k
+
 AT_BOUND = 0.999
 
 
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     rec = Recorder(args.name, Path(args.out_dir) if args.out_dir else RESULTS_DIR, argv)
     runs = [play_run(d, args.episodes) for d in args.run_dirs]
-    rows = [[r["run_dir"].rstrip("/").split("/")[-2] + "/" + Path(r["run_dir"]).name,
+    rows = [["/".join(Path(r["run_dir"]).parts[-2:]),
              f"{r['return']:.0f}", f"{r['steps']:.0f}", f"{r['fell']:.2f}", f"{r['dx']:.2f}",
              f"{r['return_per_step']:.2f}",
              " / ".join(f"{s:.2f}" for s in r["share_at_action_bound"])] for r in runs]
