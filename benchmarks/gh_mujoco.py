@@ -135,8 +135,10 @@ def run_all(root: Path, families: list[str], strategies: list[str], seeds: int, 
     for env in families:
         prefix = FAMILIES[env]
         steps = int([kv for kv in settings[env] if kv.startswith("total_steps=")][-1].split("=")[1])
-        for strategy in strategies:
-            for seed in range(seeds):
+        # seed by seed, every strategy of a seed before the next seed: a benchmark stopped part
+        # way leaves matched seeds of every strategy, not all of None's and none of the others'
+        for seed in range(seeds):
+            for strategy in strategies:
                 run_dir = root / env / strategy / f"seed{seed}"
                 if not (run_dir / "config.yaml").exists():
                     trials.append(train_command(f"{prefix}-{strategy}", seed, settings[env],
