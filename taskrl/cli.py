@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 from taskrl.errors import TaskRLError
 
@@ -115,7 +117,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         return _eval_video(args)
     path = Path(args.out) if args.out else default_out([args.run_dir]) / "final.json"
     refuse_overwrite([path], args.force, "taskrl eval")
-    run = Run.open(Path(args.run_dir))
+    run = Run.open(Path(args.run_dir), eval_deterministic=args.deterministic)
     _print_notes(run)
     try:
         result = run.trainer.evaluate()
@@ -126,7 +128,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     returns = np.asarray(result["eval_returns"])
     out = {"env_steps": run.trainer.env_steps, "eval_return": float(returns.mean()),
            "eval_return_std": float(returns.std()), "eval_returns": returns.tolist(),
-           "checkpoint": str(run.checkpoint)}
+           "checkpoint": str(run.checkpoint),
+           "eval_deterministic": getattr(run.config, "eval_deterministic", None),
+           "metrics": _json_metrics(result)}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(out, indent=2))
@@ -135,7 +139,24 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                           ) from None
     print(f"eval return {out['eval_return']:.3f} ± {out['eval_return_std']:.3f} over "
           f"{len(returns)} evaluation episodes at {out['env_steps']} env steps -> {path}")
+    for key in sorted(k for k in out["metrics"] if k.endswith("/success")):
+        print(f"{key} {out['metrics'][key]:.3f}")
     return 0
+
+
+def _json_metrics(result: dict[str, Any]) -> dict[str, Any]:
+    """The evaluation's other metrics (Meta-World: ``train/success``, ``test/success``, per
+    trial and per class, ...): every finite number or list of numbers, under its own name."""
+    out: dict[str, Any] = {}
+    for key, value in result.items():
+        if key in ("eval_return", "eval_returns"):
+            continue
+        if isinstance(value, (bool, int, float)) and math.isfinite(float(value)):
+            out[key] = value
+        elif isinstance(value, (list, tuple)) and all(
+                isinstance(v, (int, float)) and math.isfinite(float(v)) for v in value):
+            out[key] = [float(v) for v in value]
+    return out
 
 
 def _eval_video(args: argparse.Namespace) -> int:
@@ -333,6 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "instead (gymnasium RecordVideo; pip install 'taskrl[video]') to "
                    "taskrl-results/<run>-<hash>/video/ or --out DIR")
     e.add_argument("--video-episodes", type=int, default=1, help="episodes to record (default 1)")
+    policy = e.add_mutually_exclusive_group()
+    policy.add_argument("--deterministic", dest="deterministic", action="store_const",
+                        const=True, default=None, help="evaluate the policy mean instead of "
+                        "what the run's config says (V-MPO on Meta-World samples by default)")
+    policy.add_argument("--stochastic", dest="deterministic", action="store_const",
+                        const=False, help="evaluate by sampling the policy")
     e.set_defaults(fn=_cmd_eval)
 
     s = sub.add_parser("sweep", help="a grid of config values x seeds, on a sweep backend "

@@ -130,12 +130,22 @@ class Run:
         return run
 
     @classmethod
-    def open(cls, run_dir: Path) -> Run:
+    def open(cls, run_dir: Path, eval_deterministic: bool | None = None) -> Run:
         """Read-only: the run in ``run_dir`` restored from its newest good checkpoint, without
         changing anything on disk (``eval``, ``transfer``, ``skills``). No checkpoint at all,
-        or none that fits, is a one-line :class:`TaskRLError`."""
+        or none that fits, is a one-line :class:`TaskRLError`.
+
+        ``eval_deterministic``: evaluate the policy mean (True) or sample it (False) instead of
+        what the run's config says, for configs that have the choice (V-MPO's Meta-World
+        evaluation); on any other config a one-line error. The config on disk is unchanged."""
         run_dir = Path(run_dir)
         config = load_config(run_dir)
+        if eval_deterministic is not None:
+            if not hasattr(config, "eval_deterministic"):
+                raise TaskRLError(f"{run_dir} is an {config.algo} run, whose evaluation has no "
+                                  "deterministic/stochastic choice (it plays the policy mean); "
+                                  "drop --deterministic / --stochastic")
+            config = replace(config, eval_deterministic=eval_deterministic)
         if not list_checkpoints(run_dir / "checkpoints"):
             raise TaskRLError(f"{run_dir} has no checkpoint to evaluate; train it first "
                               f"(`taskrl resume {run_dir}`)")

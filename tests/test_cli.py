@@ -100,3 +100,11 @@ def test_overrides_may_follow_the_options(capsys, tmp_path) -> None:
         err = capsys.readouterr().err.strip().splitlines()
         assert info.value.code == 2 and len(err) == 1, err
         assert f"unrecognized arguments: {bad}" in err[0]
+    # an evaluation without the deterministic/stochastic choice (SAC plays the mean): one line
+    err = _error(capsys, ["eval", str(run_dir), "--stochastic", "--out", str(tmp_path / "e.json")])
+    assert "no deterministic/stochastic choice" in err and "drop --deterministic" in err
+    assert main(["eval", str(run_dir), "--out", str(tmp_path / "e.json")]) == 0
+    import json
+
+    written = json.loads((tmp_path / "e.json").read_text())
+    assert written["eval_deterministic"] is None and isinstance(written["metrics"], dict)

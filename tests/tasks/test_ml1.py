@@ -102,6 +102,22 @@ def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
     assert out.json_path.exists() and "| 0 |" in out.md_path.read_text()
     assert min(out.result["goal_std"]) > 0  # the test goals differ
 
+    # `taskrl eval --stochastic` replays the run's own last evaluation (its RNG is seeded from
+    # the env step) and writes its success metrics; --deterministic plays the mean instead
+    import json
+
+    from taskrl.cli import main
+
+    for flag in ("--stochastic", "--deterministic"):
+        path = tmp_path / f"eval{flag}.json"
+        assert main(["eval", str(run.run_dir), flag, "--out", str(path)]) == 0
+        out_eval = json.loads(path.read_text())
+        assert out_eval["eval_deterministic"] is (flag == "--deterministic")
+        assert set(out_eval["metrics"]) >= {"test/success", "train/success"}
+    stochastic = json.loads((tmp_path / "eval--stochastic.json").read_text())
+    assert stochastic["metrics"]["test/success"] == last["eval/test/success"]
+    assert stochastic["eval_return"] == pytest.approx(last["eval_return"])
+
 
 @pytest.mark.parametrize("mode", ["demo", "language", "rewards", "rewards,trial_show_goal=true"])
 def test_ml1_envs_pass_gymnasiums_env_checker(mode):
