@@ -54,6 +54,13 @@ PPO's final return (parity_vmpo_hopper_heldout; 0.85 over all 15 seeds, parity.j
 seeds a faster multiplier Adam (3e-2), 16x the learner steps per env step, a tanh-squashed mean
 and a fixed std of 0.3 do not close it (vmpo_variants13-15): the runs that learn reach PPO's
 return, and the gap is the share of seeds whose final policies fall early (hopper_gaits_vmpo13).
+
+Since 2026-12-25 ``vmpo-hopper`` runs the network's Adam at 1e-3 (``FAST_ADAM``): on seeds
+5-14 it ends at 2429 ± 298 against 1887 ± 416 at 3e-4, mean over the run 1376 against 992
+(vmpo_variants16_heldout10; PPO's std starting at 1.0 and free to move did nothing there).
+Those seeds chose it, so its parity with PPO is measured on seeds 15-24, which took no part
+(parity_vmpo_hopper_seeds15to24). ``vmpo-hopper-lr3e4`` keeps the settings before, the
+control of the passes that ran as ``vmpo-hopper`` until then; ``vmpo-ant`` keeps them too.
 """
 
 from __future__ import annotations
@@ -80,6 +87,10 @@ REFERENCE_MULTIPLIERS = replace(CONTINUOUS, per_dim_kl=True, eps_eta=0.05, eps_a
 0.05; ε_μ 0.05 and ε_Σ 5e-4 per action dimension; η and α_μ starting at 10, α_Σ at 500 (Stoix
 starts them at softplus(10) and softplus(500)); module docstring."""
 
+FAST_ADAM = replace(REFERENCE_MULTIPLIERS, lr=1e-3)
+""":data:`REFERENCE_MULTIPLIERS` with the network's Adam at 1e-3 instead of 3e-4 (module
+docstring): ``vmpo-hopper`` since 2026-12-25."""
+
 HIGH_RATIO = replace(CONTINUOUS, batch_size=4, replay_ratio=16.0, gae_lambda=0.95, t_target=256,
                      eps_alpha_mu=0.015)
 """16 learner steps per segment, π_old every 256 of them, a wider mean bound (module docstring)."""
@@ -95,9 +106,14 @@ _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
     "vmpo-invertedpendulum": (CONTINUOUS, "InvertedPendulum-v5", 100_000, 10_000,
                               ("small-budget schedule, normaliser / global std / clipping / "
                               "separate value torso")),
-    "vmpo-hopper": (REFERENCE_MULTIPLIERS, "Hopper-v5", 1_000_000, 20_000,
-                    ("small-budget schedule, normaliser / global std / clipping / separate "
-                    "value torso, Stoix's bounds and initial multipliers")),
+    "vmpo-hopper": (FAST_ADAM, "Hopper-v5", 1_000_000, 20_000,
+                    ("small-budget schedule at lr 1e-3, normaliser / global std / clipping / "
+                     "separate value torso, Stoix's bounds and initial multipliers")),
+    "vmpo-hopper-lr3e4": (REFERENCE_MULTIPLIERS, "Hopper-v5", 1_000_000, 20_000,
+                          ("small-budget schedule, normaliser / global std / clipping / "
+                           "separate value torso, Stoix's bounds and initial multipliers "
+                           "(vmpo-hopper until 2026-12-25, the control of the diagnosis' "
+                           "fifth to ninth passes)")),
     "vmpo-hopper-thesis-bounds": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
                                   ("small-budget schedule, normaliser / global std / clipping / "
                                    "separate value torso, the thesis' bounds (vmpo-hopper until "
