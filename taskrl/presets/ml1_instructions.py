@@ -23,7 +23,16 @@ observation LayerNorm and one torso.
 ``ml1-<class>-goal-visible`` is rewards only with the goal left in every trial's observation
 (Meta-World's goal-observable task; not in the thesis): the same learner on the same goals with
 nothing to infer, so it bounds what an instruction can add at the budget, and tells a learner
-that cannot reach the goals from a memory that does not find them."""
+that cannot reach the goals from a memory that does not find them.
+
+``-obsnorm`` (every mode, goal-visible included): PPO's running observation normaliser (each
+feature standardised by its running mean and std, clipped at ±10) in place of the per-sample
+observation LayerNorm, nothing else changed. The LayerNorm standardises each observation across
+its own features, so what reaches the core is the observation's shape, not where the hand and
+the goal are: with the goal in view the plain preset reaches test-goal success 0.46 at 500k env
+steps (3 seeds, ``results/ml1_reach_goal_visible_500k.json``), the normaliser 1.0 by 400k
+(``results/ml1_reach_goal_visible_obsnorm_500k.json``). Not in the thesis (appendix C has the
+LayerNorm, for ML10's dense rewards in the observation)."""
 
 from __future__ import annotations
 
@@ -65,8 +74,19 @@ def presets() -> dict[str, tuple[VMPOConfig, str]]:
             gym = replace(ML1_GYM_LEARNER, preset=f"{name}-gym-learner", env=cfg.env)
             out[f"{name}-gym-learner"] = (gym, (f"ML1 {cls} with {what}; small GTrXL with "
                                                "vmpo-hopper's learner settings"))
+            out[f"{name}-obsnorm"] = (_obsnorm(cfg), (f"ML1 {cls} with {what}; small GTrXL, "
+                                                      "running observation normaliser"))
         visible = replace(ML1, preset=f"ml1-{key}-goal-visible",
                           env=f"ML1:task={cls},mode=rewards,n_trials=3,trial_show_goal=true")
         out[visible.preset] = (visible, (f"ML1 {cls}, rewards only with the goal in every trial's "
                                          "observation: the upper bound of the comparison"))
+        out[f"{visible.preset}-obsnorm"] = (_obsnorm(visible), (
+            f"ML1 {cls}, rewards only with the goal shown; running observation normaliser"))
     return out
+
+
+def _obsnorm(cfg: VMPOConfig) -> VMPOConfig:
+    """``cfg`` with the running observation normaliser instead of the input LayerNorm
+    (the ``-obsnorm`` presets, module docstring)."""
+    return replace(cfg, preset=f"{cfg.preset}-obsnorm", normalize_obs=True,
+                   input_layer_norm=False)

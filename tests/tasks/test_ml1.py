@@ -61,6 +61,17 @@ def test_ml1_presets_cover_every_mode_and_a_gru_variant():
         cfg.validate()
 
 
+def test_obsnorm_presets_change_only_the_observation_scaling():
+    from taskrl.presets import PRESETS
+
+    for base in ("ml1-reach-demo", "ml1-reach-language", "ml1-reach-rewards",
+                 "ml1-push-goal-visible"):
+        plain, norm = PRESETS[base][0].to_dict(), PRESETS[f"{base}-obsnorm"][0].to_dict()
+        changed = {k for k in plain if plain[k] != norm[k]}
+        assert changed == {"preset", "normalize_obs", "input_layer_norm"}, changed
+        assert norm["normalize_obs"] and not norm["input_layer_norm"]
+
+
 def test_ml1_presets_keep_the_thesis_bounds_and_offer_the_gym_learner():
     from taskrl.presets import PRESETS
     from taskrl.presets.instructions_fig5_3 import QUICK
