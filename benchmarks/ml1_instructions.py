@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", default="reach", help="ML1 preset key: reach | push | pick-place")
     p.add_argument("--modes", default="demo,language,rewards")
-    p.add_argument("--suffix", default="", help="preset suffix, e.g. -gru")
+    p.add_argument("--suffix", default="",
+                   help="preset suffix, e.g. --suffix=-gru (with the =, as the value starts with -)")
     p.add_argument("--steps", type=int, default=3_000_000)
     p.add_argument("--eval-every", type=int, default=100_000)
     p.add_argument("--seeds", type=int, default=3)
