@@ -58,8 +58,9 @@ return, and the gap is the share of seeds whose final policies fall early (hoppe
 Since 2026-12-25 ``vmpo-hopper`` runs the network's Adam at 1e-3 (``FAST_ADAM``): on seeds
 5-14 it ends at 2429 ± 298 against 1887 ± 416 at 3e-4, mean over the run 1376 against 992
 (vmpo_variants16_heldout10; PPO's std starting at 1.0 and free to move did nothing there).
-Those seeds chose it, so its parity with PPO is measured on seeds 15-24, which took no part
-(parity_vmpo_hopper_seeds15to24). ``vmpo-hopper-lr3e4`` keeps the settings before, the
+Those seeds chose it, so its parity with PPO was measured on seeds 15-19, which took no part:
+0.80 [0.44, 1.20] of taskrl PPO's final return (parity_vmpo_hopper_seeds15to19; at 3e-4 the
+held-out seeds gave 0.62). ``vmpo-hopper-lr3e4`` keeps the settings before, the
 control of the passes that ran as ``vmpo-hopper`` until then; ``vmpo-ant`` keeps them too.
 """
 
