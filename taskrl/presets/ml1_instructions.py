@@ -18,7 +18,7 @@ initial multipliers (ε_η 0.05; ε_μ 0.05, ε_Σ 5e-4 per action dimension; η
 env steps both learn alike (test-goal success 0.4-0.6 in every arm, 1 seed per arm;
 ``results/ml1_reach_check_*.json``), so the thesis' settings stay the default here. The Gym-only
 options (observation normaliser, separate value torso) stay off in both: the GTrXL core has the
-observation LayerNorm and one torso.
+observation LayerNorm and one torso (``-obsnorm`` below swaps the LayerNorm for the normaliser).
 
 ``ml1-<class>-goal-visible`` is rewards only with the goal left in every trial's observation
 (Meta-World's goal-observable task; not in the thesis): the same learner on the same goals with
