@@ -114,7 +114,7 @@ _ENVS: dict[str, tuple[VMPOConfig, str, int, int, str]] = {
                           ("small-budget schedule, normaliser / global std / clipping / "
                            "separate value torso, Stoix's bounds and initial multipliers "
                            "(vmpo-hopper until 2026-12-25, the control of the diagnosis' "
-                           "fifth to ninth passes)")),
+                           "sixth to ninth passes)")),
     "vmpo-hopper-thesis-bounds": (CONTINUOUS, "Hopper-v5", 1_000_000, 20_000,
                                   ("small-budget schedule, normaliser / global std / clipping / "
                                    "separate value torso, the thesis' bounds (vmpo-hopper until "
