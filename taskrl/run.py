@@ -142,8 +142,8 @@ class Run:
         config = load_config(run_dir)
         if eval_deterministic is not None:
             if not hasattr(config, "eval_deterministic"):
-                raise TaskRLError(f"{run_dir} is a run of algo {config.algo}, whose evaluation has no "
-                                  "deterministic/stochastic choice (it plays the policy mean); "
+                raise TaskRLError(f"{run_dir} is a run of algo {config.algo}, whose evaluation "
+                                  "has no deterministic/stochastic choice (it plays the policy mean); "
                                   "drop --deterministic / --stochastic")
             config = replace(config, eval_deterministic=eval_deterministic)
         if not list_checkpoints(run_dir / "checkpoints"):
