@@ -50,6 +50,9 @@ from taskrl.run import read_metrics
 
 RATIO_FLOOR = 0.01
 TEST_KEY, TRAIN_KEY = "eval/test/success", "eval/train/success"
+TEST_RETURN_KEY = "eval/test/return"
+"""The test-goal episode return (dense reward summed over the trials): it moves before success
+does, so it says whether a run that does not succeed yet is learning."""
 
 
 def eval_curve(run_dir: Path, key: str) -> tuple[list[int], list[float]]:
@@ -70,6 +73,11 @@ def summarise_arm(run_dirs: list[Path]) -> dict[str, Any]:
         m, lo, hi = mean_ci(finals)
         out[name] = {"mean": m, "ci95": [lo, hi], "per_seed": finals}
     out["final_test_success_per_trial"] = final_per_trial(run_dirs)
+    returns = [dict(zip(*eval_curve(d, TEST_RETURN_KEY), strict=True)) for d in run_dirs]
+    if steps and all(all(t in r for t in steps) for r in returns):
+        per_seed = [[r[t] for t in steps] for r in returns]
+        out["test_return_per_seed"] = per_seed
+        out["test_return_mean"] = np.mean(per_seed, axis=0).tolist()
     return out
 
 

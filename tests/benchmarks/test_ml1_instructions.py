@@ -15,11 +15,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 import ml1_instructions as ml1
 
 
-def _run(tmp_path: Path, name: str, test: list[float], train: list[float]) -> Path:
+def _run(tmp_path: Path, name: str, test: list[float], train: list[float],
+         returns: list[float] | None = None) -> Path:
     d = tmp_path / name
     d.mkdir()
     rows = [{"env_steps": 100 * i, "eval/test/success": t, "eval/train/success": r}
             for i, (t, r) in enumerate(zip(test, train, strict=True))]
+    for row, ret in zip(rows, returns or [], strict=False):
+        row["eval/test/return"] = ret
     (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return d
 
@@ -37,6 +40,16 @@ def test_arm_summary_and_ratio_by_hand(tmp_path: Path) -> None:
     assert 0.4 <= lo <= 0.5 <= hi <= 0.6
     assert ml1.success_ratio(0.5, 0.0) == pytest.approx(50.0)  # the 0.01 floor
     assert ml1.success_ratio(0.5, 0.25) == pytest.approx(2.0)
+    assert "test_return_mean" not in s  # no returns logged: no return curve
+
+
+def test_arm_summary_return_curve_on_the_shared_steps(tmp_path: Path) -> None:
+    a = _run(tmp_path, "a", [0.0, 0.2, 0.4], [0.1, 0.3, 0.6], returns=[10.0, 30.0, 50.0])
+    b = _run(tmp_path, "b", [0.0, 0.4], [0.1, 0.5], returns=[20.0, 60.0])
+    s = ml1.summarise_arm([a, b])
+    assert s["curve_steps"] == [0, 100]
+    assert s["test_return_per_seed"] == [[10.0, 30.0], [20.0, 60.0]]
+    assert s["test_return_mean"] == pytest.approx([15.0, 45.0])
 
 
 def test_final_success_by_trial_reads_each_seeds_last_test_evaluation(tmp_path: Path) -> None:
