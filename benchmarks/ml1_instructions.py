@@ -16,7 +16,8 @@ sees) with the stochastic policy, 3 trials per episode. Per arm:
   0 follows the instruction phase, a later one follows one only after a failed trial);
 
 and ``success_ratio_demo_vs_rewards`` / ``success_ratio_language_vs_rewards``: the final mean test
-success of the arm over rewards-only's (denominator floored at 0.01). The thesis' claim holds
+success of the arm over rewards-only's (denominator floored at 0.01), and the same at every
+shared evaluation under ``success_ratio_<mode>_vs_rewards_by_eval``. The thesis' claim holds
 here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``--modes`` may add
 ``goal-visible`` (``ml1-<task>-goal-visible``: rewards only with the goal in every trial's
 observation), the bound on what an instruction can add at the budget. ``goal_probe`` per arm
@@ -129,6 +130,16 @@ def success_ratio(arm: float, rewards: float) -> float:
     return float(arm / max(rewards, RATIO_FLOOR))
 
 
+def ratio_curve(arm: dict[str, Any], rewards: dict[str, Any]) -> dict[str, list]:
+    """:func:`success_ratio` at every evaluation both arms share (issue 36: "at equal env
+    steps"): ``{"env_steps": [...], "ratio": [...]}`` of the seed-mean test success."""
+    base = dict(zip(rewards["curve_steps"], rewards["test_success_mean"], strict=True))
+    pairs = [(t, success_ratio(m, base[t]))
+             for t, m in zip(arm["curve_steps"], arm["test_success_mean"], strict=True)
+             if t in base]
+    return {"env_steps": [t for t, _ in pairs], "ratio": [r for _, r in pairs]}
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", default="reach", help="ML1 preset key: reach | push | pick-place")
@@ -183,6 +194,8 @@ def main(argv: list[str] | None = None) -> None:
             if mode in arms:
                 res[f"success_ratio_{mode}_vs_rewards"] = success_ratio(
                     arms[mode]["final_test_success"]["mean"], base)
+                res[f"success_ratio_{mode}_vs_rewards_by_eval"] = ratio_curve(
+                    arms[mode], arms["rewards"])
     rows = []
     for mode, a in arms.items():
         t, tr = a["final_test_success"], a["final_train_success"]

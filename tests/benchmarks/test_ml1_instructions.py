@@ -52,6 +52,14 @@ def test_arm_summary_return_curve_on_the_shared_steps(tmp_path: Path) -> None:
     assert s["test_return_mean"] == pytest.approx([15.0, 45.0])
 
 
+def test_ratio_curve_at_the_shared_evaluations() -> None:
+    arm = {"curve_steps": [0, 100, 200], "test_success_mean": [0.0, 0.6, 0.8]}
+    rewards = {"curve_steps": [0, 100], "test_success_mean": [0.0, 0.2]}
+    curve = ml1.ratio_curve(arm, rewards)
+    assert curve["env_steps"] == [0, 100]
+    assert curve["ratio"] == pytest.approx([0.0, 3.0])  # 0 / floor 0.01, then 0.6 / 0.2
+
+
 def test_final_success_by_trial_reads_each_seeds_last_test_evaluation(tmp_path: Path) -> None:
     rows = [{"env_steps": 0, "eval/test/success": 0.0, "eval/test/success/trial_0": 0.0,
              "eval/test/success/trial_1": 0.0},
