@@ -48,8 +48,11 @@ on 2 idle cores (``--families`` runs one family: HalfCheetah ≈ 1.5 h, Ant ≈ 
                                                                     # the earlier 150k run
     python benchmarks/gh_mujoco.py --families AntDirection --strategies none,advantage \
         --steps 450000 --set updates_per_loop=1000 --set eval_every=15000 \
-        --set checkpoint_every=50000 --set replay_size=300000 --name gh_ant_u1000_450k_5seeds
-                                     # the 150k u1000 runs (gh_ant_u1000_150k_5seeds) trained on
+        --set checkpoint_every=50000 --name gh_ant_u1000_450k_5seeds
+                                     # AntDirection at one update per env step, fresh runs
+                                     # (≈ 54 core-minutes a run here); with --root at the 150k
+                                     # runs of gh_ant_u1000_150k_5seeds and --set
+                                     # replay_size=300000 it trains those on instead
     python benchmarks/gh_mujoco.py --families Fetch --strategies none,her,air --steps 50000 \
         --seeds 3 --name gh_fetch_50k                               # Fig 3.4c
     python benchmarks/gh_mujoco.py --quick    # 1 seed, 200-step episodes, tiny nets: runs?
