@@ -97,63 +97,30 @@ def probe_r2(features: np.ndarray, goals: np.ndarray, folds: int = 5, seed: int 
 def trial_start_features(agents: list[Any], env_name: str, episodes: int, seed: int,
                          batch: int = 10) -> tuple[list[np.ndarray], np.ndarray, int, str]:
     """Play ``episodes`` episodes of the fixed evaluation set on ``env_name`` with the first
-    agent's deterministic online policy (module docstring, step 1), ``batch`` envs in lockstep.
+    agent's deterministic online policy (module docstring, step 1), ``batch`` envs in lockstep
+    (:func:`~taskrl.analysis.instruction_play.play_instruction_episodes`).
 
     Returns, per agent, the core features at each trial's first step ``(episodes, n_trials,
     d)`` (every agent reads the same observations, those of the first agent's episodes), the
     goals ``(episodes, 3)``, ``n_trials`` and the env's mode (demo / language / rewards)."""
-    from taskrl.tasks.metaworld.evaluation import eval_reset_options
-    from taskrl.tasks.registry import make_env
+    from taskrl.analysis.instruction_play import Observation, play_instruction_episodes
 
-    envs = [make_env(env_name) for _ in range(min(batch, episodes))]
-    try:
-        inner = envs[0].unwrapped
-        if not hasattr(inner, "goal"):
-            raise TaskRLError(f"{env_name} is not an instruction-episode env (Meta-World "
-                              "ML1 / ML10 / ML45): the goal probe needs one")
-        n_trials = int(inner.n_trials)
-        options = eval_reset_options(inner, episodes)
-        goals = np.zeros((episodes, 3))
-        feats: list[np.ndarray | None] = [None] * len(agents)
-        for start in range(0, episodes, len(envs)):
-            ids = list(range(start, min(episodes, start + len(envs))))
-            group = envs[:len(ids)]
-            obs, infos = map(list, zip(*(e.reset(seed=seed + j, options=options[j])
-                                         for e, j in zip(group, ids, strict=True)), strict=True))
-            for e, j in zip(group, ids, strict=True):
-                goals[j] = e.unwrapped.goal
-            cores = [a.initial_core_state(len(ids)) for a in agents]
-            first = np.ones(len(ids), bool)
-            active = np.ones(len(ids), bool)
-            new_trial = np.ones(len(ids), bool)
-            while active.any():
-                o = np.stack(obs).astype(np.float32)
-                for a_i, agent in enumerate(agents):
-                    f = agent.core_features(o, cores[a_i], first)
-                    if feats[a_i] is None:
-                        feats[a_i] = np.zeros((episodes, n_trials, f.shape[-1]), np.float32)
-                    for i, j in enumerate(ids):
-                        if active[i] and new_trial[i] and infos[i]["phase"] == "trial":
-                            feats[a_i][j, infos[i]["trial_index"]] = f[i]
-                # every agent advances its memory on the same observations; the first one acts
-                acts = []
-                for a_i, agent in enumerate(agents):
-                    act, cores[a_i] = agent.act(o, cores[a_i], first, None, deterministic=True,
-                                                behaviour=False)
-                    acts.append(act)
-                actions = acts[0]
-                first[:] = False
-                for i, e in enumerate(group):
-                    if not active[i]:
-                        continue
-                    was_trial = infos[i]["phase"] == "trial"
-                    obs[i], _, term, trunc, infos[i] = e.step(actions[i])
-                    new_trial[i] = not was_trial or bool(infos[i].get("trial_end"))
-                    active[i] = not (term or trunc)
-        return [f for f in feats if f is not None], goals, n_trials, str(inner.mode)
-    finally:
-        for e in envs:
-            e.close()
+    seen: list[dict[tuple[int, int], np.ndarray]] = [{} for _ in agents]
+
+    def observe(view: Observation) -> None:
+        starts = [i for i, info in enumerate(view.infos) if view.active[i]
+                  and view.new_trial[i] and info["phase"] == "trial"]
+        if not starts:
+            return
+        for a_i, agent in enumerate(agents):
+            f = agent.core_features(view.obs, view.cores[a_i], view.first)
+            for i in starts:
+                seen[a_i][view.ids[i], view.infos[i]["trial_index"]] = f[i]
+
+    played = play_instruction_episodes(agents, env_name, episodes, seed, observe, batch)
+    feats = [np.stack([np.stack([s[j, k] for k in range(played.n_trials)])
+                       for j in range(episodes)]).astype(np.float32) for s in seen]
+    return feats, played.goals, played.n_trials, played.mode
 
 
 def probe_run(run_dir: Path | str, split: str = "test", episodes: int = 50, folds: int = 5,

@@ -260,6 +260,15 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._goal.copy()
 
     @property
+    def tcp_position(self) -> np.ndarray:
+        """The trial env's TCP centre ``(3,)`` (between the fingers; Meta-World's reach success
+        is its distance to the goal; the observation's first entries are the hand body's,
+        offset from it). What :mod:`taskrl.analysis.goal_paths` records along a trial."""
+        if self._task_name is None:
+            raise TaskRLError("call reset() before reading tcp_position")
+        return np.array(self._trial_env.tcp_center, np.float64)
+
+    @property
     def trial_length(self) -> int:
         """Agent steps per trial: ``ceil(max_path_length / action_repeat)`` (250 in v3)."""
         env = self._trial_env if self._task_name is not None else self.bench.trial_env(
