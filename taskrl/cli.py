@@ -1,5 +1,5 @@
 """``taskrl`` command line: list, train, resume, eval, sweep, report, transfer, skills, check,
-fidelity, value-error, probe."""
+fidelity, value-error, probe, paths."""
 
 from __future__ import annotations
 
@@ -296,6 +296,22 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_paths(args: argparse.Namespace) -> int:
+    """``taskrl paths RUN_DIR``: does a V-MPO run on instruction episodes head for the hidden
+    goal or sweep (:mod:`taskrl.analysis.goal_paths`)? Writes
+    ``taskrl-results/<run>/goal_paths.{json,md}`` (or ``--out``), never into the run dir."""
+    from taskrl.analysis.goal_paths import DEFAULT_SEED, write_goal_paths
+    from taskrl.outputs import default_out
+
+    result = write_goal_paths(args.run_dir, args.out or default_out([args.run_dir]),
+                              split=args.split, episodes=args.episodes,
+                              seed=DEFAULT_SEED if args.seed is None else args.seed,
+                              force=args.force, deterministic=args.deterministic)
+    print(result.markdown, end="")
+    print(f"table: {result.md_path}\ndata:  {result.json_path}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (``taskrl: error: ...``), exit status 2."""
 
@@ -443,6 +459,25 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--force", action="store_true",
                     help="replace outputs an earlier run of this command wrote")
     pr.set_defaults(fn=_cmd_probe)
+
+    pa = sub.add_parser("paths", help="score each trial's hand path against its own hidden goal "
+                        "and the other episodes' goals: heading for the goal, or sweeping? "
+                        "(ML1 / ML10 / ML45 instruction episodes; thesis 003)")
+    pa.add_argument("run_dir")
+    pa.add_argument("--split", default="test", choices=("train", "test"),
+                    help="whose goals the episodes play (default test)")
+    pa.add_argument("--episodes", type=int, default=30,
+                    help="episodes of the fixed evaluation set (default 30)")
+    pa.add_argument("--seed", type=int, default=None, help="reset seed (default 41000000)")
+    policy = pa.add_mutually_exclusive_group()
+    policy.add_argument("--deterministic", action="store_true", default=None,
+                        help="play the policy's mean (default: what the run's evaluation plays)")
+    policy.add_argument("--stochastic", action="store_false", dest="deterministic",
+                        help="sample actions from the policy")
+    pa.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
+    pa.add_argument("--force", action="store_true",
+                    help="replace outputs an earlier run of this command wrote")
+    pa.set_defaults(fn=_cmd_paths)
     return p
 
 

@@ -132,8 +132,8 @@ def paths_markdown(res: dict[str, Any]) -> str:
               "episodes: each trial's path "
               f"scored against its own goal and against the other episodes' goals (radius "
               f"{res['radius']})."), "",
-             "| trial | success | hit own goal | hit other goals | closest own / other | "
-             "final distance own / other | path length |", "|---|---|---|---|---|---|---|"]
+             ("| trial | success | hit own goal | hit other goals | closest own / other | "
+              "final distance own / other | path length |"), "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['trial']} | {r['success']:.2f} | {r['hit_own']:.2f} | {r['hit_other']:.2f} "
               f"| {r['min_dist_own']:.3f} / {r['min_dist_other']:.3f} | "
               f"{r['final_dist_own']:.3f} / {r['final_dist_other']:.3f} | "

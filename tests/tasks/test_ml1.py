@@ -113,6 +113,21 @@ def test_ml1_demo_preset_trains_and_evaluates_on_test_goals(tmp_path):
     assert out.json_path.exists() and "| 0 |" in out.md_path.read_text()
     assert min(out.result["goal_std"]) > 0  # the test goals differ
 
+    # `taskrl paths` plays the same run: one row per trial; a path recorded at every trial
+    # observation (250 agent steps, the last action's result unobserved)
+    import json
+
+    from taskrl.cli import main
+
+    assert main(["paths", str(run.run_dir), "--episodes", "3", "--out",
+                 str(tmp_path / "paths")]) == 0
+    paths = json.loads((tmp_path / "paths" / "goal_paths.json").read_text())
+    assert [r["trial"] for r in paths["trials"]] == [0, 1, 2] and paths["policy"] == "sampled"
+    assert paths["steps_per_trial_recorded"] == 250
+    assert all(0 <= r[k] <= 1 for r in paths["trials"] for k in ("success", "hit_own",
+                                                                  "hit_other"))
+    assert all(r["path_length"] > 0 for r in paths["trials"])
+
     # `taskrl eval --stochastic` replays the run's own last evaluation (its RNG is seeded from
     # the env step) and writes its success metrics; --deterministic plays the mean instead
     import json
