@@ -22,7 +22,11 @@ here if demonstrations reach ≥ 2× rewards-only and language ≥ 1×. ``--mode
 ``goal-visible`` (``ml1-<task>-goal-visible``: rewards only with the goal in every trial's
 observation), the bound on what an instruction can add at the budget. ``goal_probe`` per arm
 (``--probe-episodes``): the held-out R² of the hidden goal decoded from each seed's core features
-at every trial start (:mod:`taskrl.analysis.goal_probe`), beside an untrained network's; and
+at every trial start (:mod:`taskrl.analysis.goal_probe`), beside an untrained network's;
+``goal_paths`` per arm (``--paths-episodes``): each trial's TCP path scored against its own goal
+and against the other episodes' goals with the sampled actions the evaluation plays
+(:mod:`taskrl.analysis.goal_paths`; ``hit_own ≈ hit_other``: the successes come from covering
+the goal region, not from knowing the goal), mean over seeds per trial; and
 ``wall_clock_s_per_million_env_steps``, the mean wall clock of the runs this invocation trained
 per million env steps (``--jobs`` at a time, start-up and compilation included, so short runs
 overstate it) beside ``steady_s_per_million_env_steps``: the time between a run's last two
@@ -112,6 +116,20 @@ def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
     return out
 
 
+def paths_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
+    """The path analysis (:mod:`taskrl.analysis.goal_paths`) of each seed's final checkpoint on
+    the test goals with the evaluation's sampled actions: per trial the mean over seeds of
+    every score, and the per-seed rows."""
+    from taskrl.analysis.goal_paths import paths_run
+
+    per_seed = [paths_run(d, "test", episodes, deterministic=False)["trials"] for d in run_dirs]
+    n = min(len(s) for s in per_seed)
+    keys = [k for k in per_seed[0][0] if k != "trial"]
+    return {"episodes": episodes, "per_seed": per_seed,
+            "mean": [{k: float(np.mean([s[t][k] for s in per_seed])) for k in keys}
+                     for t in range(n)]}
+
+
 def steady_seconds_per_million(run_dir: Path) -> float | None:
     """Seconds per million env steps between the run's last two checkpoints (their file
     times; the steps from their names), or None with fewer than two."""
@@ -153,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--extra", action="append", default=[], metavar="key=value")
     p.add_argument("--probe-episodes", type=int, default=50,
                    help="test-goal episodes of the goal probe per run (0: no probe)")
+    p.add_argument("--paths-episodes", type=int, default=30,
+                   help="test-goal episodes of the path analysis per run (0: none)")
     p.add_argument("--root", default=None, help="run dirs (default runs/bench-<--name>)")
     p.add_argument("--name", default=None, help="results name (default ml1_instructions_<task>)")
     p.add_argument("--out-dir", default=None, help="results dir (default benchmarks/results)")
@@ -178,6 +198,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.probe_episodes:
         for mode in modes:
             arms[mode]["goal_probe"] = probe_arm(dirs[mode], args.probe_episodes)
+    if args.paths_episodes:
+        for mode in modes:
+            arms[mode]["goal_paths"] = paths_arm(dirs[mode], args.paths_episodes)
     walls = [r.wall_s for r in finished if r.wall_s]
     steady = [x for runs in dirs.values() for d in runs if (x := steady_seconds_per_million(d))]
     res: dict[str, Any] = {"task": args.task, "suffix": args.suffix, "env_steps": args.steps,
@@ -204,15 +227,19 @@ def main(argv: list[str] | None = None) -> None:
         r2 = "—" if probe is None else (f"{probe['r2_mean'][0]:.2f} (untrained "
                                         f"{probe['r2_untrained_mean'][0]:.2f})")
         by_trial = " / ".join(f"{x:.2f}" for x in a["final_test_success_per_trial"]["mean"])
+        paths = a.get("goal_paths")
+        hits = "—" if paths is None else (f"{paths['mean'][0]['hit_own']:.2f} / "
+                                          f"{paths['mean'][0]['hit_other']:.2f}")
         rows.append([mode, a["seeds"], f"{t['mean']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}]",
                      by_trial or "—", f"{tr['mean']:.3f}", "—" if ratio is None else f"{ratio:.2f}",
-                     r2])
+                     r2, hits])
     lines = [(f"ML1 {args.task}{args.suffix}, {args.steps} env steps, {args.seeds} seeds; average "
              "trial success of the stochastic policy at the last evaluation (95 % bootstrap "
              "interval over seeds)."), "",
              md_table(["arm", "seeds", "test-goal success", "test-goal success by trial",
                        "train-goal success",
-                       "ratio vs rewards-only", "goal R² at trial 0"], rows)]
+                       "ratio vs rewards-only", "goal R² at trial 0",
+                       "trial 0 path hits own / other goals"], rows)]
     wall, steady = (res["wall_clock_s_per_million_env_steps"],
                     res["steady_s_per_million_env_steps"])
     if wall is not None or steady is not None:

@@ -81,7 +81,8 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     argv = ["--task", "reach", "--modes", "demo,rewards", "--suffix=-gru", "--steps", "640",
             "--eval-every", "640", "--seeds", "1", "--jobs", "2", "--extra", "n_envs=2",
             "--extra", "eval_episodes=1", "--root", str(tmp_path / "runs"),
-            "--out-dir", str(tmp_path / "out"), "--name", "tiny", "--probe-episodes", "10"]
+            "--out-dir", str(tmp_path / "out"), "--name", "tiny", "--probe-episodes", "10",
+            "--paths-episodes", "2"]
     ml1.main(argv)
     res = json.loads((tmp_path / "out" / "tiny.json").read_text())
     assert set(res["arms"]) == {"demo", "rewards"}
@@ -90,6 +91,8 @@ def test_tiny_run_end_to_end(tmp_path: Path) -> None:
     probe = res["arms"]["rewards"]["goal_probe"]
     assert len(probe["r2_mean"]) == 3 and len(probe["per_seed"]) == 1  # 3 trial starts
     assert len(res["arms"]["demo"]["final_test_success_per_trial"]["mean"]) == 3
+    paths = res["arms"]["demo"]["goal_paths"]
+    assert len(paths["mean"]) == 3 and {"hit_own", "hit_other"} <= set(paths["mean"][0])
     assert res["wall_clock_s_per_million_env_steps"] > 0
 
 
