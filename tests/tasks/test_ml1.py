@@ -39,6 +39,27 @@ def test_the_env_plays_its_own_splits_goals(split):
     env.close()
 
 
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_the_demonstration_shows_the_trials_own_goal(split):
+    """ML1's one class is in both splits with different goals: the demonstration must be
+    played on the goal the trials play (it had shown the train goal of the same index on the
+    test split). With the goal entries kept in the shown frames, every frame carries the goal
+    of the trials that follow."""
+    env = make_env(f"ML1:task=reach-v3,mode=demo,split={split},demo_show_goal=true")
+    inner = env.unwrapped
+    goal = inner.obs_slices["env"].start + 36
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        shown = []
+        while info["phase"] == "instruction":
+            shown.append(obs[goal:goal + 3])
+            obs, _, _, _, info = env.step(np.zeros(4, np.float32))
+        assert len(shown) > 1
+        np.testing.assert_allclose(np.array(shown), np.tile(inner.goal, (len(shown), 1)),
+                                   atol=1e-6)
+    env.close()
+
+
 def test_sampler_binding_keeps_the_class():
     assert bound_env_names("ML1:task=reach-v3,mode=demo", 3) == ["ML1:task=reach-v3,mode=demo"] * 3
 

@@ -293,11 +293,17 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def _split_key(self) -> str:
-        """The split whose goals the current class plays: this env's own split when the class
-        is in it (ML1's one class is in both, with different goals), else the class's."""
-        if self._task_name in self.bench.classes[self.split]:  # type: ignore[index]
+        """The split whose goals the current class plays (:meth:`_split_of`)."""
+        assert self._task_name is not None
+        return self._split_of(self._task_name)
+
+    def _split_of(self, name: str) -> str:
+        """The split whose goals class ``name`` plays in this env: this env's own split when
+        the class is in it (ML1's one class is in both, with different goals), else the
+        class's. The demonstrations and the trials both take their goal from it."""
+        if name in self.bench.classes[self.split]:
             return self.split
-        return "train" if self._task_name in self.bench.classes["train"] else "test"
+        return "train" if name in self.bench.classes["train"] else "test"
 
     # MuJoCo state of the current trial env, for taskrl.rollout.env_state
     @property
@@ -332,11 +338,11 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
         key = (name, index)
         demo = self._demo_cache.get(key)
         if demo is None:
+            # the trial's own goal: on ML1 the class is in both splits with different goals,
+            # so the split is this env's (_split_of), not the first that holds the class
             demo = run_demo(
                 self.bench.demo_env(name),
-                self.bench.tasks["train" if name in self.bench.classes["train"] else "test"][
-                    name
-                ][index],
+                self.bench.tasks[self._split_of(name)][name][index],
                 scripted_policy(name),
                 every=self.demo_every,
                 max_steps=self.demo_max_steps,
@@ -364,8 +370,7 @@ class InstructionEpisodeEnv(gym.Env[np.ndarray, np.ndarray]):
                     f"{sorted(self.skipped_tasks)}"
                 )
             name = candidates[int(rng.integers(len(candidates)))]
-            split = "train" if name in self.bench.classes["train"] else "test"
-            n_goals = len(self.bench.tasks[split][name])
+            n_goals = len(self.bench.tasks[self._split_of(name)][name])
             for attempt in range(n_goals if next_goal else self.demo_retries + 1):
                 index = (
                     (int(forced_index) + attempt) % n_goals if forced_index is not None
