@@ -122,9 +122,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     try:
         result = run.trainer.evaluate()
     finally:
-        close = getattr(run.trainer, "close", None)
-        if close is not None:
-            close()
+        run.close()
     returns = np.asarray(result["eval_returns"])
     out = {"env_steps": run.trainer.env_steps, "eval_return": float(returns.mean()),
            "eval_return_std": float(returns.std()), "eval_returns": returns.tolist(),
@@ -447,37 +445,39 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Monte-Carlo episodes per chosen task (default 16)")
     ve.set_defaults(fn=_cmd_value_error)
 
-    pr = sub.add_parser("probe", help="decode the hidden goal from a V-MPO run's memory at each "
-                        "trial start (ML1 / ML10 / ML45 instruction episodes; thesis 003)")
-    pr.add_argument("run_dir")
-    pr.add_argument("--split", default="test", choices=("train", "test"),
-                    help="whose goals the episodes play (default test)")
-    pr.add_argument("--episodes", type=int, default=50,
-                    help="episodes of the fixed evaluation set (default 50: ML1's goals)")
-    pr.add_argument("--seed", type=int, default=None, help="reset seed (default 40000000)")
-    pr.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
-    pr.add_argument("--force", action="store_true",
-                    help="replace outputs an earlier run of this command wrote")
+    pr = _instruction_analysis_parser(
+        sub, "probe", "decode the hidden goal from a V-MPO run's memory at each trial start "
+        "(ML1 / ML10 / ML45 instruction episodes; thesis 003)", 50, "50: ML1's goals", 40_000_000)
     pr.set_defaults(fn=_cmd_probe)
 
-    pa = sub.add_parser("paths", help="score each trial's hand path against its own hidden goal "
-                        "and the other episodes' goals: heading for the goal, or sweeping? "
-                        "(ML1 / ML10 / ML45 instruction episodes; thesis 003)")
-    pa.add_argument("run_dir")
-    pa.add_argument("--split", default="test", choices=("train", "test"),
-                    help="whose goals the episodes play (default test)")
-    pa.add_argument("--episodes", type=int, default=30,
-                    help="episodes of the fixed evaluation set (default 30)")
-    pa.add_argument("--seed", type=int, default=None, help="reset seed (default 41000000)")
+    pa = _instruction_analysis_parser(
+        sub, "paths", "score each trial's hand path against its own hidden goal and the other "
+        "episodes' goals: heading for the goal, or sweeping? (ML1 / ML10 / ML45 instruction "
+        "episodes; thesis 003)", 30, "30", 41_000_000)
     policy = pa.add_mutually_exclusive_group()
     policy.add_argument("--deterministic", action="store_true", default=None,
                         help="play the policy's mean (default: what the run's evaluation plays)")
     policy.add_argument("--stochastic", action="store_false", dest="deterministic",
                         help="sample actions from the policy")
-    pa.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
-    pa.add_argument("--force", action="store_true",
-                    help="replace outputs an earlier run of this command wrote")
     pa.set_defaults(fn=_cmd_paths)
+    return p
+
+
+def _instruction_analysis_parser(sub: argparse._SubParsersAction, name: str, help: str,
+                                 episodes: int, episodes_help: str, seed: int
+                                 ) -> argparse.ArgumentParser:
+    """The options ``taskrl probe`` and ``taskrl paths`` share: a V-MPO run on instruction
+    episodes played on the fixed evaluation set of one split."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument("run_dir")
+    p.add_argument("--split", default="test", choices=("train", "test"),
+                   help="whose goals the episodes play (default test)")
+    p.add_argument("--episodes", type=int, default=episodes,
+                   help=f"episodes of the fixed evaluation set (default {episodes_help})")
+    p.add_argument("--seed", type=int, default=None, help=f"reset seed (default {seed})")
+    p.add_argument("--out", default=None, help="output dir (default: taskrl-results/<run>-<hash>)")
+    p.add_argument("--force", action="store_true",
+                   help="replace outputs an earlier run of this command wrote")
     return p
 
 

@@ -42,9 +42,7 @@ def evaluate(run_dir: Path) -> dict[str, float]:
     try:
         result = run.trainer.evaluate()
     finally:
-        close = getattr(run.trainer, "close", None)
-        if close is not None:
-            close()
+        run.close()
     return {"env_steps": int(run.trainer.env_steps),
             "test_success": float(result["test/success"]),
             "train_success": float(result["train/success"]),

@@ -100,16 +100,11 @@ def paths_run(run_dir: Path | str, split: str = "test", episodes: int = 30,
     """The path analysis of a V-MPO run on instruction episodes (module docstring): one row of
     :func:`path_scores` per trial, with the trials' ``success``. The policy is the one the
     run's evaluation plays (``eval_deterministic``) unless ``deterministic`` says otherwise."""
-    from taskrl.run import Run
+    from taskrl.analysis.instruction_play import instruction_run
     from taskrl.tasks.registry import with_env_option
-    from taskrl.trainers.vmpo import VMPOTrainer
 
-    run = Run.open(Path(run_dir))
-    try:
+    with instruction_run(run_dir, "the path analysis") as run:
         tr = run.trainer
-        if not isinstance(tr, VMPOTrainer) or not tr.instruction:
-            raise TaskRLError(f"{run_dir} is not a V-MPO run on instruction episodes; the path "
-                              "analysis plays a V-MPO agent on ML1 / ML10 / ML45")
         env_name = with_env_option(run.config.env, "split", split)
         if deterministic is None:
             deterministic = bool(run.config.eval_deterministic)
@@ -122,8 +117,6 @@ def paths_run(run_dir: Path | str, split: str = "test", episodes: int = 30,
                 "policy": "mean" if deterministic else "sampled",
                 "env_steps": tr.env_steps, "steps_per_trial_recorded": int(paths.shape[2]),
                 "trials": rows}
-    finally:
-        run.close()
 
 
 def paths_markdown(res: dict[str, Any]) -> str:

@@ -128,16 +128,11 @@ def probe_run(run_dir: Path | str, split: str = "test", episodes: int = 50, fold
     """The goal probe of a V-MPO run on instruction episodes (module docstring): per trial
     start ``k``, ``r2`` (trained features), ``r2_untrained`` and ``r2_shuffled_goals``."""
     from taskrl.agents.vmpo.agent import VMPOAgent
-    from taskrl.run import Run
+    from taskrl.analysis.instruction_play import instruction_run
     from taskrl.tasks.registry import with_env_option
-    from taskrl.trainers.vmpo import VMPOTrainer
 
-    run = Run.open(Path(run_dir))
-    try:
+    with instruction_run(run_dir, "the goal probe") as run:
         tr = run.trainer
-        if not isinstance(tr, VMPOTrainer) or not tr.instruction:
-            raise TaskRLError(f"{run_dir} is not a V-MPO run on instruction episodes; the goal "
-                              "probe reads a V-MPO core on ML1 / ML10 / ML45")
         ag = tr.agent
         untrained = VMPOAgent(ag.obs_dim, ag.act_dim, ag.net, ag.settings, seed=run.config.seed + 1)
         env_name = with_env_option(run.config.env, "split", split)
@@ -152,8 +147,6 @@ def probe_run(run_dir: Path | str, split: str = "test", episodes: int = 50, fold
                 "episodes": episodes, "folds": folds, "seed": seed,
                 "env_steps": tr.env_steps, "feature_dim": int(trained.shape[-1]),
                 "goal_std": goals.std(0).tolist(), "trials": rows}
-    finally:
-        run.close()
 
 
 def probe_markdown(res: dict[str, Any]) -> str:

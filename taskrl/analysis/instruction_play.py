@@ -9,8 +9,10 @@ is that loop; each analysis passes an ``observe`` callback.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -115,4 +117,22 @@ def play_instruction_episodes(agents: Sequence[Any], env_name: str, episodes: in
             e.close()
 
 
-__all__ = ["Observation", "PlayedEpisodes", "play_instruction_episodes"]
+@contextmanager
+def instruction_run(run_dir: Path | str, analysis: str) -> Iterator[Any]:
+    """Open a V-MPO run on instruction episodes read-only for ``analysis`` (its name in the
+    error), closed on exit; anything else gives a one-line error."""
+    from taskrl.run import Run
+    from taskrl.trainers.vmpo import VMPOTrainer
+
+    run = Run.open(Path(run_dir))
+    try:
+        tr = run.trainer
+        if not isinstance(tr, VMPOTrainer) or not tr.instruction:
+            raise TaskRLError(f"{run_dir} is not a V-MPO run on instruction episodes; {analysis} "
+                              "reads a V-MPO agent on ML1 / ML10 / ML45")
+        yield run
+    finally:
+        run.close()
+
+
+__all__ = ["Observation", "PlayedEpisodes", "instruction_run", "play_instruction_episodes"]
