@@ -26,6 +26,9 @@ within the trial. The hand's path tells these apart (issue 36's "why", thesis 00
 A policy that knows (or finds) its goal has ``hit_own`` far above ``hit_other``; a sweep that
 ignores the goal has ``hit_own ≈ hit_other`` (its successes come from coverage), and
 ``final_dist_own < final_dist_other`` with equal hit rates is a sweep that stops on success.
+
+The scores read the TCP, which is what reach's success measures; on classes whose goal is where
+an object must go (push, pick-place) they say where the hand went, not the object.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import numpy as np
 from taskrl.errors import TaskRLError
 
 SUCCESS_RADIUS = 0.05
-"""Meta-World v3 reach: success when the hand is within 0.05 of the goal."""
+"""Meta-World v3 reach: success when the TCP is within 0.05 of the goal."""
 DEFAULT_SEED = 41_000_000
 """Reset seeds of the path analysis' episodes: ``DEFAULT_SEED + j``."""
 
