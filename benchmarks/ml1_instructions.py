@@ -116,16 +116,18 @@ def probe_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
     return out
 
 
-def paths_arm(run_dirs: list[Path], episodes: int) -> dict[str, Any]:
+def paths_arm(run_dirs: list[Path], episodes: int, split: str = "test",
+              deterministic: bool = False) -> dict[str, Any]:
     """The path analysis (:mod:`taskrl.analysis.goal_paths`) of each seed's final checkpoint on
-    the test goals with the evaluation's sampled actions: per trial the mean over seeds of
-    every score, and the per-seed rows."""
+    ``split``'s goals, with the evaluation's sampled actions unless ``deterministic``: per
+    trial the mean over seeds of every score, and the per-seed rows."""
     from taskrl.analysis.goal_paths import paths_run
 
-    per_seed = [paths_run(d, "test", episodes, deterministic=False)["trials"] for d in run_dirs]
+    per_seed = [paths_run(d, split, episodes, deterministic=deterministic)["trials"]
+                for d in run_dirs]
     n = min(len(s) for s in per_seed)
     keys = [k for k in per_seed[0][0] if k != "trial"]
-    return {"episodes": episodes, "per_seed": per_seed,
+    return {"seeds": len(run_dirs), "episodes": episodes, "per_seed": per_seed,
             "mean": [{k: float(np.mean([s[t][k] for s in per_seed])) for k in keys}
                      for t in range(n)]}
 

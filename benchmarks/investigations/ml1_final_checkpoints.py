@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import RESULTS_DIR, md_table, write_results
-from ml1_instructions import probe_arm
+from ml1_instructions import paths_arm, probe_arm
 
 from taskrl.report.stats import mean_ci
 
@@ -48,16 +48,6 @@ def evaluate(run_dir: Path) -> dict[str, float]:
             "train_success": float(result["train/success"]),
             "test_success_per_trial": [float(result[f"test/success/trial_{k}"])
                                        for k in range(3) if f"test/success/trial_{k}" in result]}
-
-
-def paths_split(run_dirs: list[Path], split: str, episodes: int) -> dict[str, Any]:
-    from taskrl.analysis.goal_paths import paths_run
-
-    per_seed = [paths_run(d, split, episodes, deterministic=False)["trials"] for d in run_dirs]
-    keys = [k for k in per_seed[0][0] if k != "trial"]
-    return {"episodes": episodes, "per_seed": per_seed,
-            "mean": [{k: float(np.mean([s[t][k] for s in per_seed])) for k in keys}
-                     for t in range(min(len(s) for s in per_seed))]}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -84,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
                "final_test_success": {"mean": m, "ci95": [lo, hi], "per_seed": test},
                "final_train_success_mean": float(np.mean([e["train_success"] for e in evals])),
                "goal_probe": probe_arm(dirs, args.episodes),
-               "goal_paths": {s: paths_split(dirs, s, args.episodes) for s in ("test", "train")}}
+               "goal_paths": {s: paths_arm(dirs, args.episodes, s) for s in ("test", "train")}}
         arms[mode] = arm
         print(f"[{time.time() - t0:.0f} s] {mode} done", flush=True)
         paths = arm["goal_paths"]

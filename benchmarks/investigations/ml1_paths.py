@@ -21,27 +21,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import RESULTS_DIR, md_table, write_results
-
-from taskrl.analysis.goal_paths import paths_run
+from ml1_instructions import paths_arm
 
 MODES = ("demo", "language", "rewards")
-KEYS = ("success", "hit_own", "hit_other", "min_dist_own", "min_dist_other",
-        "final_dist_own", "final_dist_other", "path_length")
-
-
-def arm_rows(run_dirs: list[Path], episodes: int, deterministic: bool) -> dict[str, Any]:
-    """Per trial, the mean over seeds of every :func:`path_scores` key, and the per-seed rows."""
-    per_seed = [paths_run(d, "test", episodes, deterministic=deterministic)["trials"]
-                for d in run_dirs]
-    n_trials = min(len(s) for s in per_seed)
-    mean = [{k: float(np.mean([s[t][k] for s in per_seed])) for k in KEYS}
-            for t in range(n_trials)]
-    return {"seeds": len(run_dirs), "per_seed": per_seed, "mean": mean}
-
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__,
@@ -59,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
         dirs = sorted((args.root / mode).glob("seed*"))
         if not dirs:
             raise SystemExit(f"ml1_paths: no runs under {args.root / mode}")
-        arms[mode] = {policy: arm_rows(dirs, args.episodes, policy == "mean")
+        arms[mode] = {policy: paths_arm(dirs, args.episodes, deterministic=policy == "mean")
                       for policy in ("sampled", "mean")}
         print(f"[{time.time() - t0:.0f} s] {mode} done", flush=True)
     res = {"root": str(args.root), "episodes": args.episodes, "arms": arms,
